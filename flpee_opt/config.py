@@ -1,0 +1,638 @@
+"""Engine definition files (YAML): schema, validation, overrides and the parameter table.
+
+An engine file describes the ambient state, the gas, the liquid, the liquid columns (U-tubes), the gas
+chambers and the valves.  It is validated by the pydantic models below.  Every physical number may be
+given with a unit string; after validation all numbers are SI floats.
+
+Overrides ``--set PATH=VALUE`` address the raw YAML by a dotted path in which list entries are selected
+by their ``name``: ``columns.main.friction.dry_force=1.5 N`` or ``valves.discharge.diameter=3 mm``.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Any, Literal, Union
+
+import yaml
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
+
+from .gas import GAS_LIBRARY, GasProperties
+from .units import SI_UNITS, UnitError, to_si
+
+
+class ModelError(ValueError):
+    """An engine definition is invalid.  The message names the field, the value and what is allowed."""
+
+
+@dataclass(frozen=True)
+class Dim:
+    """Metadata attached to a quantity field: its physical dimension (a key of ``SI_UNITS``)."""
+
+    dimension: str
+
+
+def _parser(dimension: str):
+    def parse(value: Any) -> Any:
+        if isinstance(value, (int, float, str)) and not isinstance(value, bool):
+            try:
+                return to_si(value, dimension)
+            except UnitError as exc:
+                raise ValueError(str(exc)) from None
+        return value
+
+    return parse
+
+
+def Q(dimension: str, **constraints: Any) -> Any:
+    """Annotated float field holding a quantity of ``dimension``, converted to SI on input."""
+    return Annotated[float, BeforeValidator(_parser(dimension)), Field(**constraints), Dim(dimension)]
+
+
+Positive = lambda dim: Q(dim, gt=0)  # noqa: E731
+NonNegative = lambda dim: Q(dim, ge=0)  # noqa: E731
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+# --------------------------------------------------------------------------------------------------
+# ambient, gas, liquid
+# --------------------------------------------------------------------------------------------------
+class Ambient(Strict):
+    pressure: Positive("pressure") = 101325.0
+    temperature: Positive("temperature") = 293.15
+
+
+class Gas(Strict):
+    """Working gas: an ideal gas with constant heat capacities."""
+
+    name: str = "air"
+    gamma: Q("dimensionless", gt=1.0, le=1.7)
+    gas_constant: Positive("specific_gas_constant")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _from_library(cls, data: Any) -> Any:
+        if isinstance(data, str):
+            data = {"name": data}
+        if isinstance(data, dict) and ("gamma" not in data or "gas_constant" not in data):
+            name = str(data.get("name", "air")).lower()
+            if name not in GAS_LIBRARY:
+                raise ValueError(
+                    f"unknown gas {name!r}: use one of {sorted(GAS_LIBRARY)} or give 'gamma' and 'gas_constant'"
+                )
+            lib: GasProperties = GAS_LIBRARY[name]
+            data = {"name": name, "gamma": lib.gamma, "gas_constant": lib.gas_constant, **data}
+        return data
+
+
+class Liquid(Strict):
+    name: str = "water"
+    density: Positive("density") = 998.0
+    viscosity: NonNegative("dynamic_viscosity") = 1.0e-3
+
+
+# --------------------------------------------------------------------------------------------------
+# liquid columns
+# --------------------------------------------------------------------------------------------------
+class Branch(Strict):
+    """A vertical cylinder of a U column.  Heights are measured from the bottom of the cylinder."""
+
+    name: str
+    diameter: Positive("length")
+    cylinder_height: Positive("length")
+    rest_level: Positive("length")
+
+    @model_validator(mode="after")
+    def _fits(self) -> "Branch":
+        if self.rest_level >= self.cylinder_height:
+            raise ValueError(
+                f"rest_level {self.rest_level:.4g} m must be below cylinder_height {self.cylinder_height:.4g} m "
+                "(more liquid than the branch can hold)"
+            )
+        return self
+
+    @property
+    def area(self) -> float:
+        return math.pi * self.diameter**2 / 4.0
+
+
+class Segment(Strict):
+    """A connecting pipe between the two branches of a U, full of liquid at all times."""
+
+    name: str = ""
+    length: Positive("length")
+    diameter: Positive("length")
+    minor_loss_k: NonNegative("dimensionless") = 0.0
+
+
+class Friction(Strict):
+    """Losses of a column, referred to the velocity of its first branch (see ``physics.friction``)."""
+
+    dry_force: NonNegative("force") = 0.0
+    viscous_coefficient: NonNegative("damping") = 0.0
+    turbulent_coefficient: NonNegative("quadratic_damping") = 0.0
+    minor_loss_k: NonNegative("dimensionless") = 0.0
+    laminar_wall_friction: bool = True
+
+
+class Generator(Strict):
+    """Linear generator on the column: force -c_g v, electrical power c_g v^2."""
+
+    damping: NonNegative("damping") = 0.0
+
+
+class ColumnInitial(Strict):
+    displacement: Q("length") = 0.0
+    velocity: Q("velocity") = 0.0
+
+
+class Column(Strict):
+    """A U-tube of liquid: exactly two vertical branches joined by connecting segments.
+
+    Engines with more branches (W-tube, ...) are built from several columns whose branches share gas
+    chambers.  The column's coordinate ``x`` is the rise of the liquid level in its first branch.
+    """
+
+    name: str
+    branches: list[Branch]
+    segments: list[Segment] = Field(default_factory=list)
+    friction: Friction = Friction()
+    generator: Generator = Generator()
+    initial: ColumnInitial = ColumnInitial()
+
+    @model_validator(mode="before")
+    @classmethod
+    def _name_segments(cls, data: Any) -> Any:
+        if isinstance(data, dict) and isinstance(data.get("segments"), list):
+            segments = []
+            for i, seg in enumerate(data["segments"]):
+                if isinstance(seg, dict) and not seg.get("name"):
+                    seg = {**seg, "name": f"segment{i + 1}"}
+                segments.append(seg)
+            data = {**data, "segments": segments}
+        return data
+
+    @field_validator("branches")
+    @classmethod
+    def _two_branches(cls, value: list[Branch]) -> list[Branch]:
+        if len(value) != 2:
+            raise ValueError(
+                f"a column has exactly 2 branches (got {len(value)}); build W-tubes and other multi-branch "
+                "engines from several columns whose branches share a gas chamber"
+            )
+        return value
+
+
+# --------------------------------------------------------------------------------------------------
+# gas chambers
+# --------------------------------------------------------------------------------------------------
+class Wall(Strict):
+    """Heat exchange with a wall at fixed temperature: Q = conductance * (T_wall - T_gas)."""
+
+    conductance: NonNegative("conductance") = 0.0
+    temperature: Positive("temperature") = 293.15
+
+
+class ChamberInitial(Strict):
+    pressure: Positive("pressure") | None = None
+    temperature: Positive("temperature") | None = None
+
+
+class Chamber(Strict):
+    """A gas space: above one or more branches (variable volume) or of fixed volume.
+
+    ``branches`` lists the branches whose liquid surface bounds the chamber; the volume is then
+    ``dead_volume + sum(A_i * (cylinder_height_i - rest_level_i - z_i))``.  A chamber without branches
+    has the fixed volume ``volume`` (buffer tank, heater).
+    """
+
+    name: str
+    branches: list[str] = Field(default_factory=list)
+    dead_volume: NonNegative("volume") = 0.0
+    volume: Positive("volume") | None = None
+    wall: Wall | None = None
+    initial: ChamberInitial = ChamberInitial()
+
+    @model_validator(mode="after")
+    def _kind(self) -> "Chamber":
+        if self.branches and self.volume is not None:
+            raise ValueError("give either 'branches' (a cylinder chamber) or 'volume' (a fixed volume), not both")
+        if not self.branches and self.volume is None:
+            raise ValueError("a chamber needs 'branches' (cylinder chamber) or 'volume' (fixed volume)")
+        if self.name == "ambient":
+            raise ValueError("'ambient' is reserved for the surroundings")
+        return self
+
+
+# --------------------------------------------------------------------------------------------------
+# valves
+# --------------------------------------------------------------------------------------------------
+class Trigger(Strict):
+    """A piston event that opens or closes a controlled valve after a constant delay.
+
+    * ``top`` / ``bottom``: the liquid level in ``branch`` reaches its highest / lowest point;
+    * ``level``: the liquid level in ``branch`` (rise from its rest level) crosses ``level`` going
+      ``rising``, ``falling`` or ``either``;
+    * ``opened``: ``delay`` after this valve opened (only for ``close``).
+    """
+
+    event: Literal["top", "bottom", "level", "opened"]
+    branch: str | None = None
+    level: Q("length") | None = None
+    direction: Literal["rising", "falling", "either"] = "either"
+    delay: NonNegative("time") = 0.0
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "Trigger":
+        if self.event in ("top", "bottom", "level") and not self.branch:
+            raise ValueError(f"trigger on {self.event!r} needs 'branch'")
+        if self.event == "level" and self.level is None:
+            raise ValueError("trigger on 'level' needs 'level'")
+        if self.event != "level" and self.level is not None:
+            raise ValueError(f"'level' only applies to triggers on 'level', not {self.event!r}")
+        return self
+
+
+class ValveBase(Strict):
+    name: str
+    from_: str = Field(alias="from")
+    to: str
+    diameter: Positive("length")
+    discharge_coefficient: Q("dimensionless", gt=0, le=1.0) = 0.7
+    output: bool = False
+
+    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+
+    @model_validator(mode="after")
+    def _ends(self) -> "ValveBase":
+        if self.from_ == self.to:
+            raise ValueError(f"valve connects {self.from_!r} to itself")
+        return self
+
+    @property
+    def area(self) -> float:
+        return math.pi * self.diameter**2 / 4.0
+
+
+class CheckValve(ValveBase):
+    """Opens when p_from - p_to exceeds ``cracking_pressure``; fully open at ``full_open_pressure``."""
+
+    kind: Literal["check"]
+    cracking_pressure: NonNegative("pressure") = 0.0
+    full_open_pressure: Positive("pressure") = 2000.0
+
+    @model_validator(mode="after")
+    def _pressures(self) -> "CheckValve":
+        if self.full_open_pressure <= self.cracking_pressure:
+            raise ValueError(
+                f"full_open_pressure {self.full_open_pressure:.6g} Pa must exceed cracking_pressure "
+                f"{self.cracking_pressure:.6g} Pa"
+            )
+        return self
+
+
+class ControlledValve(ValveBase):
+    """Opened and closed by piston events (each with a constant delay); flow in both directions."""
+
+    kind: Literal["controlled"]
+    open: Trigger
+    close: Trigger
+    initially_open: bool = False
+
+    @model_validator(mode="after")
+    def _triggers(self) -> "ControlledValve":
+        if self.open.event == "opened":
+            raise ValueError("'open' cannot be triggered by 'opened'")
+        return self
+
+
+class Orifice(ValveBase):
+    """A fixed orifice, always open (e.g. the discharge to the external expander)."""
+
+    kind: Literal["orifice"]
+
+
+Valve = Annotated[Union[CheckValve, ControlledValve, Orifice], Field(discriminator="kind")]
+
+
+# --------------------------------------------------------------------------------------------------
+# numerics
+# --------------------------------------------------------------------------------------------------
+class Smoothing(Strict):
+    """Widths of the smoothed non-smooth laws (see ``physics.smoothing``).
+
+    The effective width is ``width / sharpness``; a larger sharpness gives laws closer to the sharp ones.
+    """
+
+    pressure_width: Positive("pressure") = 20.0
+    velocity_width: Positive("velocity") = 1.0e-3
+    sharpness: Positive("dimensionless") = 1.0
+
+
+class PoincareSection(Strict):
+    event: Literal["top", "bottom"] = "top"
+    branch: str | None = None
+
+
+class Simulation(Strict):
+    rtol: Q("dimensionless", gt=0, lt=1e-2) = 1e-8
+    atol: Q("dimensionless", gt=0, lt=1e-2) = 1e-9
+    max_step: Positive("time") = 0.01
+    t_end: Positive("time") = 10.0
+    max_cycles: int = Field(default=2000, gt=1)
+    min_cycles: int = Field(default=10, ge=2)
+    periodic_tolerance: Q("dimensionless", gt=0, lt=1) = 1e-5
+    poincare: PoincareSection = PoincareSection()
+    output_step: Positive("time") = 1.0e-3
+
+
+class EngineModel(Strict):
+    name: str
+    description: str = ""
+    ambient: Ambient = Ambient()
+    gas: Gas = Field(default_factory=lambda: Gas.model_validate("air"))
+    liquid: Liquid = Liquid()
+    columns: list[Column] = Field(default_factory=list)
+    chambers: list[Chamber] = Field(default_factory=list)
+    valves: list[Valve] = Field(default_factory=list)
+    smoothing: Smoothing = Smoothing()
+    simulation: Simulation = Simulation()
+
+    @model_validator(mode="after")
+    def _cross_references(self) -> "EngineModel":
+        errors: list[str] = []
+        for kind, items in (("column", self.columns), ("chamber", self.chambers), ("valve", self.valves)):
+            names = [item.name for item in items]
+            for name in {n for n in names if names.count(n) > 1}:
+                errors.append(f"{kind} name {name!r} is used more than once")
+        if not self.columns and not self.chambers:
+            errors.append("the engine needs at least one liquid column or one gas chamber")
+        branch_names = [b.name for c in self.columns for b in c.branches]
+        for name in {n for n in branch_names if branch_names.count(n) > 1}:
+            errors.append(f"branch name {name!r} is used more than once (branch names are global)")
+        owner: dict[str, str] = {}
+        for chamber in self.chambers:
+            for branch in chamber.branches:
+                if branch not in branch_names:
+                    errors.append(
+                        f"chambers.{chamber.name}.branches: unknown branch {branch!r} (known: {branch_names})"
+                    )
+                elif branch in owner:
+                    errors.append(
+                        f"chambers.{chamber.name}.branches: branch {branch!r} already lies under chamber "
+                        f"{owner[branch]!r}"
+                    )
+                else:
+                    owner[branch] = chamber.name
+        chamber_names = [c.name for c in self.chambers] + ["ambient"]
+        for valve in self.valves:
+            for end, value in (("from", valve.from_), ("to", valve.to)):
+                if value not in chamber_names:
+                    errors.append(
+                        f"valves.{valve.name}.{end}: unknown chamber {value!r} (allowed: {chamber_names})"
+                    )
+            if isinstance(valve, ControlledValve):
+                for which in ("open", "close"):
+                    trig: Trigger = getattr(valve, which)
+                    if trig.branch is not None and trig.branch not in branch_names:
+                        errors.append(
+                            f"valves.{valve.name}.{which}.branch: unknown branch {trig.branch!r} "
+                            f"(known: {branch_names})"
+                        )
+        sec = self.simulation.poincare
+        if sec.branch is not None and sec.branch not in branch_names:
+            errors.append(f"simulation.poincare.branch: unknown branch {sec.branch!r} (known: {branch_names})")
+        if errors:
+            raise ValueError("; ".join(errors))
+        return self
+
+    # convenience --------------------------------------------------------------------------------
+    def branch(self, name: str) -> tuple[int, int, Branch]:
+        """Return (column index, branch index within the column, branch) for a branch name."""
+        for ci, column in enumerate(self.columns):
+            for bi, branch in enumerate(column.branches):
+                if branch.name == name:
+                    return ci, bi, branch
+        raise KeyError(name)
+
+    def chamber_above(self, branch_name: str) -> Chamber | None:
+        for chamber in self.chambers:
+            if branch_name in chamber.branches:
+                return chamber
+        return None
+
+    @property
+    def poincare_branch(self) -> str | None:
+        if self.simulation.poincare.branch:
+            return self.simulation.poincare.branch
+        return self.columns[0].branches[0].name if self.columns else None
+
+
+# --------------------------------------------------------------------------------------------------
+# loading, overrides, error formatting
+# --------------------------------------------------------------------------------------------------
+def _parse_override_value(text: str) -> Any:
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError:
+        return text
+
+
+def apply_override(data: dict[str, Any], path: str, value: Any) -> None:
+    """Set ``value`` at dotted ``path`` in the raw engine dict; list entries are addressed by name."""
+    if not path:
+        raise ModelError("--set: empty path")
+    keys = path.split(".")
+    node: Any = data
+    walked: list[str] = []
+    for i, key in enumerate(keys):
+        last = i == len(keys) - 1
+        if isinstance(node, list):
+            matches = [entry for entry in node if isinstance(entry, dict) and entry.get("name") == key]
+            if not matches:
+                names = [entry.get("name") for entry in node if isinstance(entry, dict)]
+                raise ModelError(f"--set {path}: no entry named {key!r} in {'.'.join(walked)} (names: {names})")
+            if last:
+                raise ModelError(f"--set {path}: cannot replace a whole list entry; name one of its fields")
+            node = matches[0]
+        elif isinstance(node, dict):
+            if last:
+                node[key] = value
+                return
+            if key not in node or node[key] is None:
+                node[key] = {}
+            node = node[key]
+        else:
+            raise ModelError(f"--set {path}: {'.'.join(walked)} is a value, not a section")
+        walked.append(key)
+
+
+def _location(raw: dict[str, Any], loc: tuple[Any, ...]) -> str:
+    """Turn a pydantic error location into a dotted path with list entries shown by name."""
+    parts: list[str] = []
+    node: Any = raw
+    for item in loc:
+        if isinstance(item, int) and isinstance(node, list):
+            entry = node[item] if item < len(node) else None
+            label = entry.get("name") if isinstance(entry, dict) and entry.get("name") else f"[{item}]"
+            parts.append(str(label))
+            node = entry
+        elif isinstance(item, str) and item in ("check", "controlled", "orifice") and isinstance(node, dict):
+            continue  # discriminator tag inserted by pydantic
+        else:
+            parts.append(str(item))
+            node = node.get(item) if isinstance(node, dict) else None
+    return ".".join(parts) if parts else "(top level)"
+
+
+def format_validation_error(raw: dict[str, Any], exc: ValidationError, source: str = "") -> str:
+    lines = [f"invalid engine definition{f' {source}' if source else ''}:"]
+    for err in exc.errors():
+        loc = _location(raw, tuple(err["loc"]))
+        msg = err["msg"].removeprefix("Value error, ")
+        value = err.get("input")
+        if err["type"] == "extra_forbidden":
+            msg = "unknown key (check the spelling; see the schema in flpee_opt/config.py)"
+        elif err["type"] == "missing":
+            msg = "required field is missing"
+        shown = "" if isinstance(value, (dict, list)) or value is None else f" (got {value!r})"
+        lines.append(f"  - {loc}: {msg}{shown}")
+    return "\n".join(lines)
+
+
+def build_model(raw: dict[str, Any], source: str = "") -> EngineModel:
+    try:
+        return EngineModel.model_validate(raw)
+    except ValidationError as exc:
+        raise ModelError(format_validation_error(raw, exc, source)) from None
+
+
+def load_raw(path: str | Path) -> dict[str, Any]:
+    path = Path(path)
+    if not path.exists():
+        raise ModelError(f"engine file {str(path)!r} does not exist")
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ModelError(f"{path}: not valid YAML: {exc}") from None
+    if not isinstance(raw, dict):
+        raise ModelError(f"{path}: the top level must be a mapping of sections")
+    return raw
+
+
+def load_model(
+    path: str | Path,
+    overrides: list[str] | dict[str, Any] | None = None,
+    params_files: list[str | Path] | None = None,
+) -> EngineModel:
+    """Load and validate an engine file, applying ``--params`` overlay files then ``--set`` overrides."""
+    raw = copy.deepcopy(load_raw(path))
+    for overlay in params_files or []:
+        data = load_raw(overlay)
+        for key, value in _flatten_overlay(data.get("parameters", data)).items():
+            apply_override(raw, key, value)
+    for key, value in _override_items(overrides):
+        apply_override(raw, key, value)
+    return build_model(raw, source=str(path))
+
+
+def _flatten_overlay(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in data.items():
+        full = f"{prefix}.{key}" if prefix else str(key)
+        if isinstance(value, dict):
+            out.update(_flatten_overlay(value, full))
+        else:
+            out[full] = value
+    return out
+
+
+def _override_items(overrides: list[str] | dict[str, Any] | None) -> list[tuple[str, Any]]:
+    if overrides is None:
+        return []
+    if isinstance(overrides, dict):
+        return list(overrides.items())
+    items = []
+    for text in overrides:
+        if "=" not in text:
+            raise ModelError(f"--set {text!r}: expected PATH=VALUE, e.g. columns.main.friction.dry_force='1 N'")
+        key, value = text.split("=", 1)
+        items.append((key.strip(), _parse_override_value(value.strip())))
+    return items
+
+
+# --------------------------------------------------------------------------------------------------
+# parameter table
+# --------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ParameterInfo:
+    """One numeric model parameter: its dotted path, SI value, unit and bounds."""
+
+    path: str
+    value: float
+    dimension: str
+    lower: float
+    upper: float
+
+    @property
+    def unit(self) -> str:
+        return SI_UNITS[self.dimension]
+
+
+_SKIP_SECTIONS = {"simulation"}
+
+
+def parameter_table(model: EngineModel) -> list[ParameterInfo]:
+    """All numeric physical quantities of the model, in a fixed order, with SI units and bounds."""
+    out: list[ParameterInfo] = []
+
+    def walk(obj: BaseModel, prefix: str) -> None:
+        for name, info in type(obj).model_fields.items():
+            if name in _SKIP_SECTIONS and not prefix:
+                continue
+            value = getattr(obj, name)
+            key = info.alias or name
+            path = f"{prefix}.{key}" if prefix else key
+            dims = [m for m in info.metadata if isinstance(m, Dim)]
+            if not dims:
+                # Optional[Q] fields keep their metadata inside the union member
+                ann = info.annotation
+                for arg in getattr(ann, "__args__", ()) or ():
+                    dims += [m for m in getattr(arg, "__metadata__", ()) if isinstance(m, Dim)]
+            if dims and isinstance(value, float):
+                lower, upper = _bounds(info)
+                out.append(ParameterInfo(path, value, dims[0].dimension, lower, upper))
+            elif isinstance(value, BaseModel):
+                walk(value, path)
+            elif isinstance(value, list):
+                for entry in value:
+                    if isinstance(entry, BaseModel):
+                        walk(entry, f"{path}.{getattr(entry, 'name', '')}")
+
+    walk(model, "")
+    return out
+
+
+def _bounds(info: Any) -> tuple[float, float]:
+    lower, upper = -math.inf, math.inf
+    for meta in info.metadata:
+        for attr in ("gt", "ge"):
+            if getattr(meta, attr, None) is not None:
+                lower = float(getattr(meta, attr))
+        for attr in ("lt", "le"):
+            if getattr(meta, attr, None) is not None:
+                upper = float(getattr(meta, attr))
+    return lower, upper

@@ -1,0 +1,101 @@
+"""Unit handling at the input boundary.
+
+Every physical quantity in an engine file or on the command line may be given as a string with a
+unit (``"40 mm"``, ``"1.8 bar"``, ``"250 degC"``) or as a bare number, which is taken to be already in
+SI units.  Inside the package everything is SI (m, kg, s, K, Pa, W, J).
+
+The parsing is done by `pint <https://pint.readthedocs.io>`_; this module only adds the check that
+the quantity has the dimension the field expects, and an error message that names the field.
+"""
+
+from __future__ import annotations
+
+import re
+from functools import lru_cache
+
+import pint
+
+ureg = pint.UnitRegistry()
+ureg.define("percent = 0.01 = %")
+
+_NUMBER_UNIT = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(.*?)\s*$")
+
+#: SI unit string used internally for each dimension name understood by :func:`to_si`.
+SI_UNITS: dict[str, str] = {
+    "dimensionless": "",
+    "length": "m",
+    "area": "m^2",
+    "volume": "m^3",
+    "mass": "kg",
+    "time": "s",
+    "temperature": "K",
+    "pressure": "Pa",
+    "velocity": "m/s",
+    "force": "N",
+    "density": "kg/m^3",
+    "dynamic_viscosity": "Pa*s",
+    "damping": "N*s/m",
+    "quadratic_damping": "N*s^2/m^2",
+    "conductance": "W/K",
+    "specific_gas_constant": "J/(kg*K)",
+    "power": "W",
+    "energy": "J",
+    "mass_flow": "kg/s",
+}
+
+
+class UnitError(ValueError):
+    """A value could not be read as a quantity of the expected dimension."""
+
+
+@lru_cache(maxsize=None)
+def _si_unit(dimension: str) -> pint.Unit:
+    return ureg.Unit(SI_UNITS[dimension]) if SI_UNITS[dimension] else ureg.dimensionless
+
+
+def to_si(value: object, dimension: str) -> float:
+    """Convert ``value`` (number or ``"<number> <unit>"`` string) to a float in SI units.
+
+    Parameters
+    ----------
+    value:
+        A bare number (taken as SI) or a string such as ``"40 mm"``.
+    dimension:
+        One of the keys of :data:`SI_UNITS`.
+
+    Raises
+    ------
+    UnitError
+        If the string cannot be parsed or its dimension does not match.
+    """
+    if dimension not in SI_UNITS:
+        raise KeyError(f"unknown dimension {dimension!r}")
+    target = _si_unit(dimension)
+    if isinstance(value, bool):
+        raise UnitError(f"expected a {dimension} quantity, got the boolean {value!r}")
+    if isinstance(value, (int, float)):
+        return float(value)
+    if not isinstance(value, str):
+        raise UnitError(f"expected a number or a string with a unit, got {type(value).__name__} {value!r}")
+    match = _NUMBER_UNIT.match(value)
+    if match is None:
+        raise UnitError(f"cannot read {value!r} as '<number> <unit>' (e.g. '40 mm', '1.8 bar')")
+    number, unit_text = float(match.group(1)), match.group(2)
+    if not unit_text:
+        return number
+    try:
+        quantity = ureg.Quantity(number, unit_text)
+        return float(quantity.to(target).magnitude)
+    except pint.errors.DimensionalityError:
+        allowed = SI_UNITS[dimension] or "no unit"
+        raise UnitError(
+            f"{value!r} is not a {dimension} (expected units convertible to {allowed!r})"
+        ) from None
+    except (pint.errors.UndefinedUnitError, AttributeError, TypeError, ValueError, AssertionError) as exc:
+        raise UnitError(f"unknown unit {unit_text!r} in {value!r} ({exc})") from None
+
+
+def format_si(value: float, dimension: str) -> str:
+    """Format an SI value with its unit, e.g. ``"0.04 m"``."""
+    unit = SI_UNITS[dimension]
+    return f"{value:.6g} {unit}".rstrip()
