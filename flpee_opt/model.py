@@ -290,6 +290,8 @@ def build_engine(model: EngineModel) -> Engine:
         else:
             q_dot = ca.SX(0.0)
         heat_total += q_dot
+        if chamber.wall is not None:
+            indicated.append((Signal(f"{name}.heat", "J"), q_dot))
         dm, dT = gas_space_rates(X[f"{name}.m"], temperature[name], pressure[name], volume_rate[name],
                                  m_in[name], h_in[name], q_dot, gamma, r)
         dx[f"{name}.m"], dx[f"{name}.T"] = dm, dT

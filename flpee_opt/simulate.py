@@ -34,7 +34,6 @@ from typing import Callable
 
 import casadi as ca
 import numpy as np
-from scipy.integrate import LSODA
 
 from .model import Engine
 
@@ -70,6 +69,7 @@ class SimulationResult:
     u_final: np.ndarray | None = None
     q_final: np.ndarray | None = None
     t_final: float = 0.0
+    x_initial: np.ndarray | None = None
 
     @property
     def converged(self) -> bool:
@@ -80,11 +80,42 @@ class SimulationResult:
         return max(len(self.sections) - 1, 0)
 
     def states_si(self) -> np.ndarray:
+        """States at the samples in SI units, shape (n, nx)."""
         return self.x * self.engine.x_scale
+
+    def output_array(self) -> np.ndarray:
+        """All named outputs (``engine.output_signals``) at the samples, SI, shape (n, ny)."""
+        if len(self.t) == 0:
+            return np.zeros((0, len(self.engine.output_signals)))
+        fn = self.engine.outputs.map(len(self.t))
+        return np.asarray(fn(self.x.T, self.u.T, self.p)).T
+
+    def frame(self):
+        """pandas DataFrame: ``time_s`` then every output, columns named ``name[unit]``."""
+        import pandas as pd
+
+        data = {"time_s": self.t}
+        values = self.output_array()
+        for k, sig in enumerate(self.engine.output_signals):
+            data[sig.label] = values[:, k]
+        return pd.DataFrame(data)
+
+    def output(self, name: str) -> np.ndarray:
+        """One output (SI) at the samples, e.g. ``result.output("tank.p")``."""
+        return self.output_array()[:, self.engine.output_index(name)]
 
 
 class Simulator:
-    """Integrates an :class:`Engine` with events.  Build once per engine; ``run`` as often as needed."""
+    """Integrates an :class:`Engine` with events.  Build once per engine; ``run`` as often as needed.
+
+    The integration runs in CasADi's CVODES (BDF, exact Jacobian, compiled), one call per output step
+    ``output_step``; root functions are checked at every output point and a crossing is located by
+    the Illinois method on exact integrations from the last output point, so that the state at an
+    event is an integrated state, not an interpolated one.  Crossings that happen twice within one
+    output step are not seen: keep ``output_step`` well below the shortest valve window.
+    """
+
+    CHUNK = 8
 
     def __init__(self, engine: Engine, p: np.ndarray | None = None, rtol: float | None = None,
                  atol: float | None = None, max_step: float | None = None) -> None:
@@ -93,26 +124,34 @@ class Simulator:
         self.p = engine.p_values.copy() if p is None else np.asarray(p, dtype=float)
         self.rtol = sim.rtol if rtol is None else rtol
         self.atol = sim.atol if atol is None else atol
-        self.max_step = sim.max_step if max_step is None else max_step
         nx, nq = engine.x.numel(), len(engine.rate_signals)
         self.nx, self.nq = nx, nq
         y = ca.SX.sym("y", nx + nq)
+        tau = ca.SX.sym("tau")
         xs = y[:nx]
         f_aug = ca.vertcat(engine.rhs(xs, engine.u, engine.p), engine.rates(xs, engine.u, engine.p))
-        self._f = ca.Function("f_aug", [y, engine.u, engine.p], [f_aug])
-        self._jac = ca.Function("jac_aug", [y, engine.u, engine.p], [ca.densify(ca.jacobian(f_aug, y))])
+        params = ca.vertcat(tau, engine.u, engine.p)
+        opts = {"abstol": self.atol, "reltol": self.rtol, "max_num_steps": 200000, "disable_internal_warnings": True}
+        # dy/ds = tau f(y), s in [0, 1]: one integrator serves every step length tau
+        dae = {"x": y, "p": params, "ode": tau * f_aug}
+        self._step = ca.integrator("step", "cvodes", dae, 0.0, 1.0, opts)
+        # a chunk of CHUNK output steps in one call, without restarting the integrator at each step
+        self._chunk_grid = np.linspace(0.0, 1.0, self.CHUNK + 1)[1:]
+        self._chunk = ca.integrator("chunk", "cvodes", dae, 0.0, self._chunk_grid, opts)
+        self._g_chunk = engine.roots.map(self.CHUNK)
         self._g = engine.roots
         self._out = engine.outputs
         self.root_info = engine.root_info
         self._drive_idx = [engine.output_index(f"{c.name}.F_drive") for c in engine.config.columns]
-        # valve triggers
         self._valves = engine.controlled_valves
         self._nv = len(self._valves)
         self._nc = len(engine.config.columns)
         self._section_branch = engine.config.poincare_branch
         self._section_kind = engine.config.simulation.poincare.event
-        # absolute tolerance per component: states are scaled to O(1); integrals get a scale of their own
-        self._atol_vec = np.concatenate([np.full(nx, self.atol), np.full(nq, self.atol * 1e-3)])
+        self._col_names = [c.name for c in engine.config.columns]
+        self._dry_paths = [f"columns.{c}.friction.dry_force" for c in self._col_names]
+        self._v_index = [engine.state_index(f"{c}.v") for c in self._col_names]
+        self.n_calls = 0
 
     # ---------------------------------------------------------------------------------------------
     def _branch_event(self, column: int, velocity_sign_after: float) -> list[tuple[str, str]]:
@@ -126,6 +165,54 @@ class Simulator:
         x0 = np.asarray(self.engine.initial_state(self.p)).ravel()
         return x0, self.engine.default_modes()
 
+    def _advance(self, y: np.ndarray, u: np.ndarray, tau: float, t: float) -> np.ndarray:
+        """Exact integration of the augmented state over ``tau`` seconds with modes ``u``."""
+        self.n_calls += 1
+        try:
+            out = self._step(x0=y, p=np.concatenate([[tau], u, self.p]))
+        except RuntimeError as exc:
+            raise SimulationError(
+                f"CVODES failed between t = {t:.6g} s and {t + tau:.6g} s: {str(exc).splitlines()[-1]} "
+                "(hint: a chamber may be emptying or a valve too large for its volume; try a smaller "
+                "output_step or check the parameters)"
+            ) from None
+        y_new = np.asarray(out["xf"]).ravel()
+        if not np.all(np.isfinite(y_new)):
+            raise SimulationError(f"non-finite state at t = {t + tau:.6g} s (check the model's parameters)")
+        return y_new
+
+    def _advance_chunk(self, y: np.ndarray, u: np.ndarray, tau: float, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Integrate over ``tau`` seconds, returning the states at CHUNK equally spaced points and the
+        root functions there, shapes (CHUNK, ny) and (CHUNK, ng)."""
+        self.n_calls += 1
+        try:
+            out = self._chunk(x0=y, p=np.concatenate([[tau], u, self.p]))
+        except RuntimeError as exc:
+            raise SimulationError(
+                f"CVODES failed between t = {t:.6g} s and {t + tau:.6g} s: {str(exc).splitlines()[-1]} "
+                "(hint: a chamber may be emptying or a valve too large for its volume; try a smaller "
+                "output_step or check the parameters)"
+            ) from None
+        ys = np.asarray(out["xf"])
+        if not np.all(np.isfinite(ys)):
+            bad = int(np.argmax(~np.all(np.isfinite(ys), axis=0)))
+            raise SimulationError(f"non-finite state near t = {t + tau * self._chunk_grid[bad]:.6g} s "
+                                  "(check the model's parameters)")
+        gs = np.asarray(self._g_chunk(ys[: self.nx, :], u, self.p))
+        return ys.T, gs.T
+
+    def _roots(self, y: np.ndarray, u: np.ndarray) -> np.ndarray:
+        return np.asarray(self._g(y[: self.nx], u, self.p)).ravel()
+
+    def _relevant(self, u: np.ndarray) -> np.ndarray:
+        mask = np.ones(len(self.root_info), dtype=bool)
+        for i, info in enumerate(self.root_info):
+            if info.kind == "velocity":
+                mask[i] = u[self._nv + self._nc + info.column] < 0.5
+            elif info.kind == "unstick":
+                mask[i] = u[self._nv + self._nc + info.column] > 0.5
+        return mask
+
     def run(
         self,
         t_end: float | None = None,
@@ -136,107 +223,91 @@ class Simulator:
         min_cycles: int | None = None,
         tolerance: float | None = None,
         output_step: float | None = None,
-        keep_samples_from: float = 0.0,
+        keep_cycles: int | None = None,
         progress: Callable[[int, float, float], None] | None = None,
         max_time: float | None = None,
         min_stroke: float = 1e-4,
+        section_timeout: float = 5.0,
     ) -> SimulationResult:
         """Integrate from ``x0`` (scaled; default the engine's initial state).
 
         With ``until_periodic`` the run stops once the state at the Poincare section has converged
-        (see module docstring), after ``max_cycles`` sections, or when the column has come to rest
-        (status ``no_cycle``).  Otherwise it stops at ``t_end``.
+        (see module docstring), after ``max_cycles`` sections, when the stroke has fallen below
+        ``min_stroke`` or no section is crossed for ``section_timeout`` seconds (status ``no_cycle``).
+        Otherwise it stops at ``t_end``.  ``keep_cycles`` keeps only the samples of the last cycles
+        (default: all samples for ``t_end`` runs, the last 5 cycles for ``until_periodic``).
         """
         sim = self.engine.config.simulation
         wall0 = time.perf_counter()
+        self.n_calls = 0
         p = self.p
         x_init, u_init = self.initial()
         x = x_init if x0 is None else np.asarray(x0, dtype=float).copy()
         u = u_init if u0 is None else np.asarray(u0, dtype=float).copy()
-        t_end = (sim.t_end if t_end is None else t_end) if not until_periodic else (max_time or math.inf)
+        if until_periodic:
+            t_end = max_time or math.inf
+            keep_cycles = 5 if keep_cycles is None else keep_cycles
+        else:
+            t_end = sim.t_end if t_end is None else t_end
         max_cycles = max_cycles or sim.max_cycles
         min_cycles = min_cycles or sim.min_cycles
         tol = tolerance or sim.periodic_tolerance
-        dt_out = output_step or sim.output_step
+        h = output_step or sim.output_step
 
         y = np.concatenate([x, np.zeros(self.nq)])
         t = 0.0
-        samples_t: list[float] = []
-        samples_y: list[np.ndarray] = []
-        samples_u: list[np.ndarray] = []
-        next_sample = keep_samples_from
+        samples_t: list[float] = [0.0]
+        samples_y: list[np.ndarray] = [y.copy()]
+        samples_u: list[np.ndarray] = [u.copy()]
         events: list[Event] = []
         sections: list[tuple[float, np.ndarray, np.ndarray]] = []
         convergence: list[float] = []
         pending: list[tuple[float, int, str]] = []
         status, message = "finished", ""
-        n_steps = 0
         diffs: list[float] = []
         good_streak = 0
+        n_steps = 0
+        g_sign = self._post_signs(self._roots(y, u), [], np.zeros(0), u)
 
-        def record(t_lo: float, t_hi: float, interp, u_now: np.ndarray) -> None:
-            nonlocal next_sample
-            while next_sample <= t_hi + 1e-15:
-                if next_sample >= t_lo - 1e-15:
-                    samples_t.append(next_sample)
-                    samples_y.append(np.asarray(interp(next_sample)).ravel())
-                    samples_u.append(u_now.copy())
-                next_sample += dt_out
-
-        def roots(yv: np.ndarray, uv: np.ndarray) -> np.ndarray:
-            return np.asarray(self._g(yv[: self.nx], uv, p)).ravel()
-
-        def relevant(uv: np.ndarray) -> np.ndarray:
-            mask = np.ones(len(self.root_info), dtype=bool)
-            for i, info in enumerate(self.root_info):
-                if info.kind == "velocity":
-                    mask[i] = uv[self._nv + self._nc + info.column] < 0.5
-                elif info.kind == "unstick":
-                    mask[i] = uv[self._nv + self._nc + info.column] > 0.5
-            return mask
-
-        fun = lambda _t, yv: np.asarray(self._f(yv, u, p)).ravel()  # noqa: E731
-        jac = lambda _t, yv: np.asarray(self._jac(yv, u, p))  # noqa: E731
-
-        g_sign = np.sign(roots(y, u))
-        stop = False
-        while not stop and t < t_end:
-            t_stop = min([t_end] + [a[0] for a in pending])
-            if t_stop > t:
-                solver = LSODA(fun, t, y, t_stop, rtol=self.rtol, atol=self._atol_vec, max_step=self.max_step,
-                               jac=jac)
-                mask = relevant(u)
-                fired: list[tuple[int, float]] = []
-                while True:
-                    msg = solver.step()
-                    n_steps += 1
-                    if solver.status == "failed":
-                        raise SimulationError(f"integrator failed at t = {solver.t:.6g} s: {msg}")
-                    t_new, y_new = solver.t, solver.y
-                    if not np.all(np.isfinite(y_new)):
-                        raise SimulationError(f"non-finite state at t = {t_new:.6g} s (check the model's parameters)")
-                    g_new = roots(y_new, u)
-                    crossed = np.where(mask & (np.sign(g_new) != g_sign) & (g_sign != 0))[0]
-                    interp = solver.dense_output()
-                    if crossed.size:
-                        t_ev, fired = self._locate(interp, solver.t_old, t_new, crossed, g_sign, u)
-                        sign_before = g_sign.copy()
-                        record(solver.t_old, t_ev, interp, u)
-                        t = t_ev
-                        y = np.asarray(interp(t_ev)).ravel()
-                        break
-                    record(solver.t_old, t_new, interp, u)
-                    t, y = t_new, y_new
-                    if solver.status == "finished" or t >= t_stop:
-                        break
+        while t < t_end - 1e-14:
+            t_next = min(t + self.CHUNK * h, t_end, *(a[0] for a in pending)) if pending else min(
+                t + self.CHUNK * h, t_end)
+            tau = t_next - t
+            ys, gs = self._advance_chunk(y, u, tau, t)
+            n_steps += self.CHUNK
+            mask = self._relevant(u)
+            fired: list[int] = []
+            sign_before = g_sign.copy()
+            for k in range(self.CHUNK):
+                crossed = np.where(mask & (np.sign(gs[k]) != g_sign))[0]
+                if crossed.size:
+                    t_k0 = t + tau * (self._chunk_grid[k - 1] if k > 0 else 0.0)
+                    y_k0 = ys[k - 1] if k > 0 else y
+                    step = tau * (self._chunk_grid[k] - (self._chunk_grid[k - 1] if k > 0 else 0.0))
+                    sign_before = g_sign.copy()
+                    tau_ev, y_ev, fired = self._locate(y_k0, u, step, t_k0, crossed, g_sign)
+                    t, y = t_k0 + tau_ev, y_ev
+                    g_new = self._roots(y, u)
+                    break
+                samples_t.append(t + tau * self._chunk_grid[k])
+                samples_y.append(ys[k].copy())
+                samples_u.append(u.copy())
+                g_sign = np.where(gs[k] != 0, np.sign(gs[k]), g_sign)
             else:
-                fired = []
-                sign_before = g_sign
+                t, y = t_next, ys[-1].copy()
+                g_new = gs[-1]
+            if fired:
+                samples_t.append(t)
+                samples_y.append(y.copy())
+                samples_u.append(u.copy())
 
-            # ---- handle crossings -----------------------------------------------------------------
-            for i, _ in fired:
+            # ---- handle crossings -------------------------------------------------------------
+            stop = False
+            new_section = False
+            for i in fired:
                 info = self.root_info[i]
                 xs = y[: self.nx].copy()
+                post = -sign_before[i] if sign_before[i] != 0 else 1.0
                 if info.kind == "limit":
                     status, message = "stopped", f"{info.message} at t = {t:.6g} s"
                     events.append(Event(t, "limit", info.message, xs))
@@ -244,91 +315,104 @@ class Simulator:
                     break
                 if info.kind == "velocity":
                     c = info.column
-                    v_after = -sign_before[i]
-                    for kind, branch in self._branch_event(c, v_after):
+                    for kind, branch in self._branch_event(c, post):
                         events.append(Event(t, kind, branch, xs))
                         self._trigger(kind, branch, None, t, pending, u)
                         if kind == self._section_kind and branch == self._section_branch:
                             sections.append((t, xs, y[self.nx:].copy()))
-                    # dry friction: new direction or stick
+                            new_section = True
                     drive = float(np.asarray(self._out(y[: self.nx], u, p)).ravel()[self._drive_idx[c]])
-                    dry = self.engine.param_value(f"columns.{self.engine.config.columns[c].name}.friction.dry_force", p)
-                    iv = self.engine.state_index(f"{self.engine.config.columns[c].name}.v")
+                    dry = self.engine.param_value(self._dry_paths[c], p)
                     if dry > 0 and abs(drive) <= dry:
                         u[self._nv + self._nc + c] = 1.0
-                        y[iv] = 0.0
-                        events.append(Event(t, "stick", self.engine.config.columns[c].name, xs))
+                        y[self._v_index[c]] = 0.0
+                        events.append(Event(t, "stick", self._col_names[c], xs))
                     else:
-                        u[self._nv + c] = math.copysign(1.0, drive) if drive != 0 else v_after
+                        u[self._nv + c] = math.copysign(1.0, drive) if drive != 0 else post
                 elif info.kind == "unstick":
                     c = info.column
                     drive = float(np.asarray(self._out(y[: self.nx], u, p)).ravel()[self._drive_idx[c]])
                     u[self._nv + self._nc + c] = 0.0
                     u[self._nv + c] = math.copysign(1.0, drive)
-                    events.append(Event(t, "unstick", self.engine.config.columns[c].name, xs))
+                    events.append(Event(t, "unstick", self._col_names[c], xs))
                 elif info.kind == "level":
-                    rising = -sign_before[i] > 0
+                    rising = post > 0
                     events.append(Event(t, "level", f"{info.branch}:{'rising' if rising else 'falling'}", xs))
                     self._trigger("level", info.branch, (info.level_path, rising), t, pending, u)
             if stop:
                 break
 
-            # ---- timed valve actions ------------------------------------------------------------------
-            due = [a for a in pending if a[0] <= t + 1e-12]
-            pending[:] = [a for a in pending if a[0] > t + 1e-12]
-            for _, k, action in sorted(due):
-                self._apply(k, action, t, pending, u, events, y)
-            g_sign = self._post_signs(roots(y, u), fired, sign_before, u)
+            # ---- timed valve actions ----------------------------------------------------------------
+            due = sorted(a for a in pending if a[0] <= t + 1e-12)
+            if due:
+                pending[:] = [a for a in pending if a[0] > t + 1e-12]
+                for _, k, action in due:
+                    self._apply(k, action, t, pending, u, events, y)
+            if fired or due:
+                g_sign = self._post_signs(self._roots(y, u), fired, sign_before, u)
+                samples_u[-1] = u.copy()
+            else:
+                g_sign = np.where(g_new != 0, np.sign(g_new), g_sign)
 
-            # ---- periodicity test -------------------------------------------------------------------
-            if fired and sections and sections[-1][0] == t:
-                n = len(sections)
-                if progress is not None:
-                    progress(n - 1, t, convergence[-1] if convergence else math.nan)
-                if n >= 2:
-                    d = float(np.max(np.abs(sections[-1][1] - sections[-2][1])))
-                    diffs.append(d)
-                    if len(diffs) >= 3:
-                        ratios = [diffs[-j] / diffs[-j - 1] for j in (1, 2) if diffs[-j - 1] > 0]
-                        rho = max(ratios) if ratios else 0.0
-                        estimate = d * rho / (1.0 - rho) if rho < 0.999 else math.inf
-                        estimate = max(estimate, d)
-                    else:
-                        estimate = math.inf
-                    convergence.append(estimate)
-                    stroke = self._last_stroke(events)
-                    if until_periodic:
-                        if stroke is not None and stroke < min_stroke and n > 3:
-                            status = "no_cycle"
-                            message = (f"no self-sustained cycle: the stroke fell to {stroke:.3g} m after {n - 1} "
-                                       f"cycles (t = {t:.4g} s)")
-                            break
-                        good_streak = good_streak + 1 if estimate < tol else 0
-                        if good_streak >= 3 and n - 1 >= min_cycles:
-                            status = "periodic"
-                            message = f"periodic after {n - 1} cycles (estimated distance {estimate:.2e})"
-                            break
-                        if n - 1 >= max_cycles:
-                            status = "not_converged"
-                            message = (f"not periodic after {n - 1} cycles: estimated distance to the cycle "
-                                       f"{estimate:.2e} > tolerance {tol:.1e}")
-                            break
-        else:
-            if until_periodic and status == "finished":
-                status = "not_converged"
-                message = f"no periodic operation within t = {t:.4g} s"
+            # ---- sections: sample buffer, progress, periodicity -------------------------------------
+            if not new_section:
+                if until_periodic and sections and t - sections[-1][0] > section_timeout:
+                    status = "no_cycle"
+                    message = (f"no self-sustained cycle: no Poincare section for {section_timeout:g} s "
+                               f"(t = {t:.4g} s; the engine has stopped)")
+                    break
+                if until_periodic and not sections and t > 2 * section_timeout:
+                    status = "no_cycle"
+                    message = f"no self-sustained cycle: no Poincare section within t = {t:.4g} s"
+                    break
+                continue
+            n = len(sections)
+            if keep_cycles is not None and n > keep_cycles:
+                t_keep = sections[-keep_cycles - 1][0]
+                first = next(j for j, tt in enumerate(samples_t) if tt >= t_keep - 1e-12)
+                if first > 0:
+                    del samples_t[:first], samples_y[:first], samples_u[:first]
+            if n >= 2:
+                d = float(np.max(np.abs(sections[-1][1] - sections[-2][1])))
+                diffs.append(d)
+                estimate = math.inf
+                if len(diffs) >= 3:
+                    ratios = [diffs[-j] / diffs[-j - 1] for j in (1, 2) if diffs[-j - 1] > 0]
+                    rho = max(ratios) if ratios else 0.0
+                    estimate = max(d * rho / (1.0 - rho), d) if rho < 0.999 else math.inf
+                convergence.append(estimate)
+            if progress is not None:
+                progress(n - 1, t, convergence[-1] if convergence else math.nan)
+            if until_periodic and n >= 2:
+                stroke = self._last_stroke(events)
+                if stroke is not None and stroke < min_stroke and n > 3:
+                    status = "no_cycle"
+                    message = (f"no self-sustained cycle: the stroke fell to {stroke:.3g} m after {n - 1} "
+                               f"cycles (t = {t:.4g} s)")
+                    break
+                good_streak = good_streak + 1 if convergence[-1] < tol else 0
+                if good_streak >= 3 and n - 1 >= min_cycles:
+                    status = "periodic"
+                    message = f"periodic after {n - 1} cycles (estimated distance to the cycle {convergence[-1]:.2e})"
+                    break
+                if n - 1 >= max_cycles:
+                    status = "not_converged"
+                    message = (f"not periodic after {n - 1} cycles: estimated distance to the cycle "
+                               f"{convergence[-1]:.2e} > tolerance {tol:.1e}")
+                    break
         if until_periodic and status == "finished":
             status = "not_converged"
-        if status == "finished" and not message:
+            message = f"no periodic operation within t = {t:.4g} s"
+        if status == "finished":
             message = f"reached t_end = {t:.6g} s"
 
-        y_arr = np.array(samples_y) if samples_y else np.zeros((0, self.nx + self.nq))
+        y_arr = np.array(samples_y)
         return SimulationResult(
             engine=self.engine,
             p=p.copy(),
             t=np.array(samples_t),
             x=y_arr[:, : self.nx],
-            u=np.array(samples_u) if samples_u else np.zeros((0, len(u))),
+            u=np.array(samples_u),
             q=y_arr[:, self.nx:],
             events=events,
             sections=sections,
@@ -341,50 +425,63 @@ class Simulator:
             u_final=u.copy(),
             q_final=y[self.nx:].copy(),
             t_final=t,
+            x_initial=x.copy(),
         )
 
     # ---------------------------------------------------------------------------------------------
-    def _locate(self, interp, t_lo: float, t_hi: float, crossed: np.ndarray, g_sign: np.ndarray,
-                u: np.ndarray) -> tuple[float, list[tuple[int, float]]]:
-        """Earliest crossing among ``crossed`` in (t_lo, t_hi]: bisection to ~1e-13 s on dense output.
+    def _locate(self, y0: np.ndarray, u: np.ndarray, tau: float, t0: float, crossed: np.ndarray,
+                g_sign: np.ndarray) -> tuple[float, np.ndarray, list[int]]:
+        """Earliest crossing among ``crossed`` within (0, tau] after state ``y0`` at ``t0``.
 
-        Returns the time just after the crossing and the list of roots that changed sign by then.
+        Illinois (modified regula falsi) on exact integrations from ``y0``; the returned state lies
+        just past the crossing (the root function has its new sign), within ~1e-12 s of it.
+        Returns (time offset, state, indices of the roots that have changed sign there).
         """
-        p = self.p
-
-        def g_at(tt: float) -> np.ndarray:
-            return np.asarray(self._g(np.asarray(interp(tt)).ravel()[: self.nx], u, p)).ravel()
-
-        best_hi = t_hi
+        g0 = self._roots(y0, u)
+        best_tau, best_y = tau, None
         for i in crossed:
-            lo, hi = t_lo, best_hi
-            s_lo = g_sign[i]
-            if np.sign(g_at(hi)[i]) == s_lo:
-                continue
-            for _ in range(200):
-                if hi - lo <= 1e-13 * max(1.0, abs(hi)):
+            lo, hi = 0.0, best_tau
+            y_hi = self._advance(y0, u, hi, t0) if best_y is None else best_y
+            g_lo, g_hi = g0[i], self._roots(y_hi, u)[i]
+            if np.sign(g_hi) == g_sign[i]:
+                continue  # crosses later than the earliest one found so far
+            side = 0
+            for _ in range(60):
+                if hi - lo <= 1e-12 * max(1.0, t0):
                     break
-                # regula falsi with bisection safeguard
-                mid = 0.5 * (lo + hi)
-                if np.sign(g_at(mid)[i]) == s_lo:
-                    lo = mid
+                denom = g_hi - g_lo
+                mid = hi - g_hi * (hi - lo) / denom if denom != 0 else 0.5 * (lo + hi)
+                if not lo < mid < hi:
+                    mid = 0.5 * (lo + hi)
+                y_mid = self._advance(y0, u, mid, t0)
+                g_mid = self._roots(y_mid, u)[i]
+                if np.sign(g_mid) == g_sign[i]:
+                    lo, g_lo = mid, g_mid
+                    if side == -1:
+                        g_hi *= 0.5
+                    side = -1
                 else:
-                    hi = mid
-            best_hi = hi
-        g_final = g_at(best_hi)
-        fired = [(int(i), best_hi) for i in crossed if np.sign(g_final[i]) != g_sign[i]]
-        return best_hi, fired
+                    hi, g_hi, y_hi = mid, g_mid, y_mid
+                    if side == 1:
+                        g_lo *= 0.5
+                    side = 1
+            best_tau, best_y = hi, y_hi
+        if best_y is None:
+            best_y = self._advance(y0, u, best_tau, t0)
+        g_final = self._roots(best_y, u)
+        fired = [int(i) for i in crossed if np.sign(g_final[i]) != g_sign[i]]
+        return best_tau, best_y, fired
 
-    def _post_signs(self, g: np.ndarray, fired: list[tuple[int, float]], sign_before: np.ndarray,
+    def _post_signs(self, g: np.ndarray, fired: list[int], sign_before: np.ndarray,
                     u: np.ndarray) -> np.ndarray:
         """Signs of the root functions after an event: a root that just fired has the sign opposite to
         the one it had before (its value is ~0 and unreliable); a velocity root of a column that just broke
         loose takes the direction of its motion."""
         signs = np.sign(g)
-        for i, _ in fired:
+        for i in fired:
             signs[i] = -sign_before[i] if sign_before[i] != 0 else 1.0
         for i, info in enumerate(self.root_info):
-            if info.kind == "velocity" and signs[i] == 0:
+            if info.kind == "velocity" and (signs[i] == 0 or (u[self._nv + self._nc + info.column] > 0.5)):
                 signs[i] = u[self._nv + info.column] or 1.0
             elif signs[i] == 0:
                 signs[i] = 1.0
@@ -423,11 +520,13 @@ class Simulator:
 
     def _last_stroke(self, events: list[Event]) -> float | None:
         """Stroke (m) of the Poincare branch over its last cycle, from its top and bottom events."""
+        if self._section_branch is None:
+            return None
         ci, bi = self.engine.branch_slots[self._section_branch]
-        ix = self.engine.state_index(f"{self.engine.config.columns[ci].name}.x")
+        ix = self.engine.state_index(f"{self._col_names[ci]}.x")
         scale = self.engine.x_scale[ix]
-        tops = [e.x[ix] for e in events if e.kind == "top" and e.label == self._section_branch][-1:]
-        bottoms = [e.x[ix] for e in events if e.kind == "bottom" and e.label == self._section_branch][-1:]
+        tops = [e.x[ix] for e in events[-20:] if e.kind == "top" and e.label == self._section_branch][-1:]
+        bottoms = [e.x[ix] for e in events[-20:] if e.kind == "bottom" and e.label == self._section_branch][-1:]
         if not tops or not bottoms:
             return None
         return abs(tops[0] - bottoms[0]) * scale
