@@ -195,6 +195,22 @@ class Column(Strict):
             )
         return value
 
+    @model_validator(mode="after")
+    def _initial_levels_inside(self) -> "Column":
+        """The initial displacement must leave liquid in both branches and below both cylinder heads."""
+        b1, b2 = self.branches
+        x0 = self.initial.displacement
+        for branch, rise in ((b1, x0), (b2, -x0 * b1.area / b2.area)):
+            level = branch.rest_level + rise
+            if not 0.0 < level < branch.cylinder_height:
+                where = "above its cylinder head" if level >= branch.cylinder_height else "below its bottom (empty)"
+                raise ValueError(
+                    f"initial.displacement {x0:.6g} m puts the liquid level of branch {branch.name!r} at "
+                    f"{level:.4g} m, {where}: the level must stay between 0 and cylinder_height "
+                    f"{branch.cylinder_height:.4g} m (rest_level {branch.rest_level:.4g} m)"
+                )
+        return self
+
 
 # --------------------------------------------------------------------------------------------------
 # gas chambers
@@ -498,7 +514,10 @@ def _location(raw: dict[str, Any], loc: tuple[Any, ...]) -> str:
     return ".".join(parts) if parts else "(top level)"
 
 
-def format_validation_error(raw: dict[str, Any], exc: ValidationError, source: str = "") -> str:
+def format_validation_error(raw: dict[str, Any], exc: ValidationError, source: str = "",
+                            overrides: list[tuple[str, Any]] | None = None) -> str:
+    """One line per error: dotted path, message, offending value; ``overrides`` (``--set`` items) that
+    wrote into the failing field are named, so that a mistyped ``--set`` path is recognisable."""
     lines = [f"invalid engine definition{f' {source}' if source else ''}:"]
     for err in exc.errors():
         loc = _location(raw, tuple(err["loc"]))
@@ -509,15 +528,23 @@ def format_validation_error(raw: dict[str, Any], exc: ValidationError, source: s
         elif err["type"] == "missing":
             msg = "required field is missing"
         shown = "" if isinstance(value, (dict, list)) or value is None else f" (got {value!r})"
-        lines.append(f"  - {loc}: {msg}{shown}")
+        for path, set_value in overrides or []:
+            if path == loc or path.startswith(loc + "."):
+                shown += f" [from --set {path}={set_value!r}]"
+        if loc == "(top level)" and err["type"] == "value_error":
+            # cross-reference errors: each already starts with its own dotted path
+            lines += [f"  - {part}" for part in msg.split("; ")]
+        else:
+            lines.append(f"  - {loc}: {msg}{shown}")
     return "\n".join(lines)
 
 
-def build_model(raw: dict[str, Any], source: str = "") -> EngineModel:
+def build_model(raw: dict[str, Any], source: str = "",
+                overrides: list[tuple[str, Any]] | None = None) -> EngineModel:
     try:
         return EngineModel.model_validate(raw)
     except ValidationError as exc:
-        raise ModelError(format_validation_error(raw, exc, source)) from None
+        raise ModelError(format_validation_error(raw, exc, source, overrides)) from None
 
 
 def load_raw(path: str | Path) -> dict[str, Any]:
@@ -544,9 +571,10 @@ def load_model(
         data = load_raw(overlay)
         for key, value in _flatten_overlay(data.get("parameters", data)).items():
             apply_override(raw, key, value)
-    for key, value in _override_items(overrides):
+    items = _override_items(overrides)
+    for key, value in items:
         apply_override(raw, key, value)
-    return build_model(raw, source=str(path))
+    return build_model(raw, source=str(path), overrides=items)
 
 
 def _flatten_overlay(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:

@@ -1,0 +1,84 @@
+"""Plots of a run: column positions and chamber pressures over time, p-V loops, convergence."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .model import Engine  # noqa: E402
+
+
+def plot_timeseries(engine: Engine, t: np.ndarray, y: np.ndarray, path: Path, title: str = "") -> None:
+    """Column positions (mm) and chamber pressures (bar) against time."""
+    config = engine.config
+    n_rows = (1 if config.columns else 0) + (1 if config.chambers else 0)
+    if n_rows == 0:
+        return
+    fig, axes = plt.subplots(n_rows, 1, figsize=(9, 3.2 * n_rows), sharex=True, squeeze=False)
+    row = 0
+    if config.columns:
+        ax = axes[row, 0]
+        for column in config.columns:
+            for branch in column.branches:
+                ax.plot(t, 1e3 * y[:, engine.output_index(f"{branch.name}.level")], label=f"{branch.name} level")
+        ax.set_ylabel("level from rest (mm)")
+        ax.legend(loc="upper right", fontsize=8)
+        ax.grid(alpha=0.3)
+        row += 1
+    if config.chambers:
+        ax = axes[row, 0]
+        for chamber in config.chambers:
+            ax.plot(t, 1e-5 * y[:, engine.output_index(f"{chamber.name}.p")], label=chamber.name)
+        ax.set_ylabel("pressure (bar abs)")
+        ax.legend(loc="upper right", fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[-1, 0].set_xlabel("time (s)")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_pv_loops(engine: Engine, y: np.ndarray, path: Path, works: dict[str, float] | None = None) -> bool:
+    """p-V diagram of every variable-volume chamber over the given samples (one cycle)."""
+    chambers = [c for c in engine.config.chambers if c.branches]
+    if not chambers or len(y) == 0:
+        return False
+    fig, axes = plt.subplots(1, len(chambers), figsize=(4.5 * len(chambers), 4), squeeze=False)
+    for ax, chamber in zip(axes[0], chambers):
+        vol = 1e6 * y[:, engine.output_index(f"{chamber.name}.V")]
+        pres = 1e-5 * y[:, engine.output_index(f"{chamber.name}.p")]
+        ax.plot(vol, pres, lw=1.4)
+        label = chamber.name
+        if works and chamber.name in works:
+            label += f"  (W = {works[chamber.name]:.3g} J)"
+        ax.set_title(label, fontsize=10)
+        ax.set_xlabel("volume (cm$^3$)")
+        ax.set_ylabel("pressure (bar abs)")
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return True
+
+
+def plot_convergence(estimates: list[float], path: Path, tolerance: float | None = None) -> None:
+    """Estimated distance of the Poincare-section state to the cycle, per cycle."""
+    values = np.array([e if np.isfinite(e) else np.nan for e in estimates])
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.semilogy(np.arange(1, len(values) + 1), values, ".-", ms=3)
+    if tolerance:
+        ax.axhline(tolerance, color="k", ls="--", lw=0.8, label="tolerance")
+        ax.legend()
+    ax.set_xlabel("cycle")
+    ax.set_ylabel("estimated distance to cycle")
+    ax.grid(alpha=0.3, which="both")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
