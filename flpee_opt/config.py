@@ -44,7 +44,7 @@ class Dim:
 
 def _parser(dimension: str):
     def parse(value: Any) -> Any:
-        if isinstance(value, (int, float, str)) and not isinstance(value, bool):
+        if isinstance(value, (int, float, str)):  # bools included: to_si rejects them (YAML yes/true)
             try:
                 return to_si(value, dimension)
             except UnitError as exc:
