@@ -55,8 +55,9 @@ class RootInfo:
     """An event function of the simulator.
 
     kind: ``velocity`` (column velocity, for top/bottom and dry friction), ``unstick`` (net force minus
-    dry friction of a stuck column), ``level`` (branch level minus a trigger level), ``limit``
-    (a physical limit: the run stops when it reaches zero from above).
+    dry friction of a stuck column), ``level`` (branch level minus a trigger level), ``check`` (lift of a
+    check valve at its cracking or fully-open threshold), ``limit`` (a physical limit: the run stops
+    when it reaches zero from above).
     """
 
     kind: str
@@ -64,6 +65,8 @@ class RootInfo:
     branch: str = ""
     level_path: str = ""
     message: str = ""
+    valve: int = -1  # index among the check valves (kind 'check')
+    threshold: int = 0  # 0: cracking (lift 0), 1: fully open (lift 1)
 
 
 @dataclass
@@ -125,6 +128,8 @@ class Engine:
         nv = len(self.controlled_valves)
         for c, column in enumerate(self.config.columns):
             u[nv + c] = 1.0 if column.initial.velocity >= 0 else -1.0
+        nc = len(self.config.columns)
+        u[nv + 2 * nc:] = -1.0  # check valves: smoothed law until the simulator knows their regime
         return u
 
     def smooth_modes(self, x: ca.SX, p: ca.SX, valve_open: ca.SX) -> ca.SX:
@@ -133,7 +138,8 @@ class Engine:
         width = self.p[self.param_index("smoothing.velocity_width")] / self.p[self.param_index("smoothing.sharpness")]
         width = ca.substitute(width, self.p, p)
         dirs = [smooth_sign(x[2 * c + 1] * self.x_scale[2 * c + 1], width) for c in range(nc)]
-        return ca.vertcat(valve_open, *dirs, ca.DM.zeros(nc))
+        n_checks = len(self.modes) - len(self.controlled_valves) - 2 * nc
+        return ca.vertcat(valve_open, *dirs, ca.DM.zeros(nc), -ca.DM.ones(n_checks))
 
 
 def _state_scales(model: EngineModel) -> list[tuple[Signal, float]]:
@@ -175,6 +181,8 @@ def build_engine(model: EngineModel) -> Engine:
     mode_names = [f"{v.name}.open" for v in controlled]
     mode_names += [f"{c.name}.dry_direction" for c in model.columns]
     mode_names += [f"{c.name}.stuck" for c in model.columns]
+    checks = [v for v in model.valves if isinstance(v, CheckValve)]
+    mode_names += [f"{v.name}.regime" for v in checks]
     u = ca.SX.sym("u", len(mode_names))
     U = {name: u[i] for i, name in enumerate(mode_names)}
 
@@ -244,7 +252,10 @@ def build_engine(model: EngineModel) -> Engine:
         area_cd = P[f"{prefix}.discharge_coefficient"] * math.pi * P[f"{prefix}.diameter"] ** 2 / 4
         if isinstance(valve, CheckValve):
             crack, full = P[f"{prefix}.cracking_pressure"], P[f"{prefix}.full_open_pressure"]
-            opening = smooth_clip01((pressure[a] - pressure[b] - crack) / (full - crack), w_p / (full - crack))
+            lift = (pressure[a] - pressure[b] - crack) / (full - crack)
+            opening = check_valve_opening(lift, U[f"{valve.name}.regime"], w_p / (full - crack))
+            roots.append((RootInfo("check", valve=checks.index(valve), threshold=0), lift))
+            roots.append((RootInfo("check", valve=checks.index(valve), threshold=1), lift - 1.0))
         elif isinstance(valve, ControlledValve):
             opening = U[f"{valve.name}.open"]
         else:
@@ -469,6 +480,22 @@ def build_engine(model: EngineModel) -> Engine:
         controlled_valves=controlled,
         branch_slots=branch_slots,
     )
+
+
+def check_valve_opening(lift, regime, width):
+    """Open fraction of a check valve from its lift s = (dp - dp_crack)/(dp_full - dp_crack).
+
+    The sharp law is min(max(s, 0), 1).  ``regime`` selects how it is evaluated: 0 closed, 1 opening
+    (fraction s), 2 fully open, so that within a phase of the simulator or of the multi-phase
+    collocation the law is smooth and the kinks lie on phase boundaries; -1 uses the smoothed law
+    ``smooth_clip01(s, width)`` everywhere (for formulations without check-valve events).  The selection
+    uses the Lagrange polynomials of the nodes -1, 0, 1, 2, exact for these integer values.
+    """
+    r = regime
+    smooth_part = -r * (r - 1.0) * (r - 2.0) / 6.0
+    ramp_part = -(r + 1.0) * r * (r - 2.0) / 2.0
+    open_part = (r + 1.0) * r * (r - 1.0) / 6.0
+    return smooth_part * smooth_clip01(lift, width) + ramp_part * lift + open_part
 
 
 def _chamber_of(model: EngineModel, branch: str) -> str:

@@ -51,6 +51,22 @@ class Event:
 
 
 @dataclass
+class Boundary:
+    """A moment where the discrete modes change or a valve action is scheduled, with its causes.
+
+    ``roots``: indices of the root functions that crossed zero (``Engine.root_info``); ``timed``:
+    (trigger time, delay parameter path) of valve actions that fell due after a delay."""
+
+    time: float
+    roots: list[int]
+    timed: list[tuple[float, str]]
+    u_before: np.ndarray
+    u_after: np.ndarray
+    section: bool
+    schedules: bool
+
+
+@dataclass
 class SimulationResult:
     engine: Engine
     p: np.ndarray
@@ -65,6 +81,7 @@ class SimulationResult:
     wall_time_s: float
     n_steps: int
     convergence: list[float] = field(default_factory=list)  # estimated distance to the cycle, per section
+    boundaries: list["Boundary"] = field(default_factory=list)  # mode changes and their causes
     x_final: np.ndarray | None = None
     u_final: np.ndarray | None = None
     q_final: np.ndarray | None = None
@@ -151,6 +168,7 @@ class Simulator:
         self._col_names = [c.name for c in engine.config.columns]
         self._dry_paths = [f"columns.{c}.friction.dry_force" for c in self._col_names]
         self._v_index = [engine.state_index(f"{c}.v") for c in self._col_names]
+        self._is_limit = np.array([info.kind == "limit" for info in self.root_info], dtype=bool)
         self.n_calls = 0
 
     # ---------------------------------------------------------------------------------------------
@@ -163,7 +181,24 @@ class Simulator:
 
     def initial(self) -> tuple[np.ndarray, np.ndarray]:
         x0 = np.asarray(self.engine.initial_state(self.p)).ravel()
-        return x0, self.engine.default_modes()
+        return x0, self.consistent_modes(x0, self.engine.default_modes())
+
+    def consistent_modes(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Modes consistent with state ``x``: check-valve regimes from their lift, and for a column at rest
+        the dry-friction direction of the motion it is about to start (sign of the driving force)."""
+        u = np.asarray(u, dtype=float).copy()
+        g = np.asarray(self._g(x, u, self.p)).ravel()
+        for i, info in enumerate(self.root_info):
+            if info.kind == "check" and info.threshold == 0:
+                lift = g[i]
+                u[self._nv + 2 * self._nc + info.valve] = 0.0 if lift < 0 else (1.0 if lift < 1 else 2.0)
+        y = np.asarray(self._out(x, u, self.p)).ravel()
+        for c in range(self._nc):
+            if x[self._v_index[c]] == 0.0:
+                drive = y[self._drive_idx[c]]
+                if drive != 0.0:
+                    u[self._nv + c] = math.copysign(1.0, drive)
+        return u
 
     def _advance(self, y: np.ndarray, u: np.ndarray, tau: float, t: float) -> np.ndarray:
         """Exact integration of the augmented state over ``tau`` seconds with modes ``u``."""
@@ -243,7 +278,11 @@ class Simulator:
         p = self.p
         x_init, u_init = self.initial()
         x = x_init if x0 is None else np.asarray(x0, dtype=float).copy()
-        u = u_init if u0 is None else np.asarray(u0, dtype=float).copy()
+        u = u_init if u0 is None else self.consistent_modes(x, u0)
+        g_start = self._roots(np.concatenate([x, np.zeros(self.nq)]), u)
+        for i, info in enumerate(self.root_info):
+            if info.kind == "limit" and g_start[i] < 0:
+                raise SimulationError(f"the initial state violates a physical limit: {info.message}")
         if until_periodic:
             t_end = max_time or math.inf
             keep_cycles = 5 if keep_cycles is None else keep_cycles
@@ -262,7 +301,8 @@ class Simulator:
         events: list[Event] = []
         sections: list[tuple[float, np.ndarray, np.ndarray]] = []
         convergence: list[float] = []
-        pending: list[tuple[float, int, str]] = []
+        pending: list[tuple] = []  # (due time, valve index, action, trigger time, delay path)
+        boundaries: list[Boundary] = []
         status, message = "finished", ""
         diffs: list[float] = []
         good_streak = 0
@@ -279,7 +319,7 @@ class Simulator:
             fired: list[int] = []
             sign_before = g_sign.copy()
             for k in range(self.CHUNK):
-                crossed = np.where(mask & (np.sign(gs[k]) != g_sign))[0]
+                crossed = np.where(mask & (np.sign(gs[k]) != g_sign) & ~(self._is_limit & (g_sign < 0)))[0]
                 if crossed.size:
                     t_k0 = t + tau * (self._chunk_grid[k - 1] if k > 0 else 0.0)
                     y_k0 = ys[k - 1] if k > 0 else y
@@ -302,6 +342,8 @@ class Simulator:
                 samples_u.append(u.copy())
 
             # ---- handle crossings -------------------------------------------------------------
+            u_before = u.copy()
+            n_pending_before = len(pending)
             stop = False
             new_section = False
             for i in fired:
@@ -335,6 +377,9 @@ class Simulator:
                     u[self._nv + self._nc + c] = 0.0
                     u[self._nv + c] = math.copysign(1.0, drive)
                     events.append(Event(t, "unstick", self._col_names[c], xs))
+                elif info.kind == "check":
+                    idx = self._nv + 2 * self._nc + info.valve
+                    u[idx] = (1.0 if post > 0 else 0.0) if info.threshold == 0 else (2.0 if post > 0 else 1.0)
                 elif info.kind == "level":
                     rising = post > 0
                     events.append(Event(t, "level", f"{info.branch}:{'rising' if rising else 'falling'}", xs))
@@ -346,8 +391,14 @@ class Simulator:
             due = sorted(a for a in pending if a[0] <= t + 1e-12)
             if due:
                 pending[:] = [a for a in pending if a[0] > t + 1e-12]
-                for _, k, action in due:
+                for _, k, action, _, _ in due:
                     self._apply(k, action, t, pending, u, events, y)
+            if fired or due:
+                acting = [i for i in fired if self.root_info[i].kind != "limit"]
+                boundaries.append(Boundary(
+                    time=t, roots=acting, timed=[(a[3], a[4]) for a in due if a[3] < t - 1e-12],
+                    u_before=u_before, u_after=u.copy(), section=new_section,
+                    schedules=len(pending) > n_pending_before))
             if fired or due:
                 g_sign = self._post_signs(self._roots(y, u), fired, sign_before, u)
                 samples_u[-1] = u.copy()
@@ -421,6 +472,7 @@ class Simulator:
             wall_time_s=time.perf_counter() - wall0,
             n_steps=n_steps,
             convergence=convergence,
+            boundaries=boundaries,
             x_final=y[: self.nx].copy(),
             u_final=u.copy(),
             q_final=y[self.nx:].copy(),
@@ -488,7 +540,7 @@ class Simulator:
         return signs
 
     def _trigger(self, kind: str, branch: str, level: tuple[str, bool] | None, t: float,
-                 pending: list[tuple[float, int, str]], u: np.ndarray) -> None:
+                 pending: list[tuple], u: np.ndarray) -> None:
         for k, valve in enumerate(self._valves):
             for action in ("open", "close"):
                 trig = getattr(valve, action)
@@ -504,9 +556,9 @@ class Simulator:
                 if (action == "open") == is_open:
                     continue  # already in the requested state
                 delay = self.engine.param_value(f"valves.{valve.name}.{action}.delay", self.p)
-                pending.append((t + delay, k, action))
+                pending.append((t + delay, k, action, t, f"valves.{valve.name}.{action}.delay"))
 
-    def _apply(self, k: int, action: str, t: float, pending: list[tuple[float, int, str]], u: np.ndarray,
+    def _apply(self, k: int, action: str, t: float, pending: list[tuple], u: np.ndarray,
                events: list[Event], y: np.ndarray) -> None:
         valve = self._valves[k]
         want = 1.0 if action == "open" else 0.0
@@ -516,7 +568,7 @@ class Simulator:
         events.append(Event(t, f"valve_{action}", valve.name, y[: self.nx].copy()))
         if action == "open" and valve.close.event == "opened":
             delay = self.engine.param_value(f"valves.{valve.name}.close.delay", self.p)
-            pending.append((t + delay, k, "close"))
+            pending.append((t + delay, k, "close", t, f"valves.{valve.name}.close.delay"))
 
     def _last_stroke(self, events: list[Event]) -> float | None:
         """Stroke (m) of the Poincare branch over its last cycle, from its top and bottom events."""

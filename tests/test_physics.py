@@ -388,8 +388,9 @@ def test_open_u_dry_friction_decrement():
     k = RHO * G * A1 * 2  # N/m: rho g A1^2 (1/A1 + 1/A2) for equal branches of 40 mm
     scale = engine.x_scale[engine.state_index("u.x")]
     turns = [e.x[engine.state_index("u.x")] * scale for e in result.events if e.label == "b1"]
-    expected = [x0, -(x0 - 2 * F / k), x0 - 4 * F / k]  # 0.1, -0.0593, 0.0187 m
-    assert len(turns) == 3
+    # the start at rest (x0 = 0.1 m) is not a crossing, so the turning points are the next two
+    expected = [-(x0 - 2 * F / k), x0 - 4 * F / k]  # -0.0593, 0.0187 m
+    assert len(turns) == 2
     # 1e-3 of the per-swing decrement 2F/k = 41 mm, i.e. 41 um (event location and rtol 1e-8)
     np.testing.assert_allclose(turns, expected, atol=1e-3 * 2 * F / k)
     assert k * abs(expected[-1]) <= F  # so the column must stick there ...

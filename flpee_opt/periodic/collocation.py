@@ -1,0 +1,305 @@
+"""Periodic steady state by direct collocation on a multi-phase, event-aligned mesh.
+
+The cycle of :class:`~flpee_opt.periodic.schedule.CycleSchedule` is split into its phases; phase j of
+duration T_j = T_ref * theta_j (theta_j a decision variable, so the period is free) gets N_j intervals
+of equal length h = T_j / N_j, each with ``degree`` collocation points (Radau IIA by default, or
+Gauss-Legendre).  Because valve switches and dead centres lie on phase boundaries, no switch falls
+inside an interval, and refinement converges at the order of the scheme.
+
+Unknowns: the (scaled) states at interval starts and collocation points, theta, and optionally some
+parameters (design variables).  Equations, with f the engine's right-hand side in the phase's modes:
+
+    sum_s C[s, r] X_{k,s} = h_k f(X_{k,r}, u_j, p)         collocation, r = 1..degree
+    X_{k+1} = sum_s D[s] X_{k,s}                           continuity
+    g_end(X at the end of phase j) = 0  or  tau_j - tau_i = delay      phase ends (events)
+    X_K = X_0                                              periodicity (all states)
+
+Without design variables the system is square and IPOPT solves it as a root-finding problem with a zero
+objective.  The NLP is built once per schedule and mesh and reused for new parameter values
+(continuation) and new guesses.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from ..model import Engine
+from .schedule import CycleSchedule
+
+
+def collocation_coefficients(degree: int, scheme: str = "radau") -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Points tau (with 0 first), derivative matrix C, continuity weights D and quadrature weights B.
+
+    B integrates over the interval with the collocation points only (Radau IIA / Gauss weights), so cycle
+    integrals share the order of the scheme.
+    """
+    pts = np.array(ca.collocation_points(degree, scheme))
+    tau = np.concatenate([[0.0], pts])
+    n = degree + 1
+    C = np.zeros((n, n))
+    D = np.zeros(n)
+    for j in range(n):
+        poly = np.poly1d([1.0])
+        for r in range(n):
+            if r != j:
+                poly *= np.poly1d([1.0, -tau[r]]) / (tau[j] - tau[r])
+        D[j] = poly(1.0)
+        der = np.polyder(poly)
+        for r in range(n):
+            C[j, r] = der(tau[r])
+    vander = np.vander(pts, degree, increasing=True).T  # rows: k, columns: points
+    B = np.linalg.solve(vander, 1.0 / np.arange(1, degree + 1))
+    return tau, C, D, np.concatenate([[0.0], B])
+
+
+@dataclass
+class CollocationSolution:
+    success: bool
+    status: str
+    iterations: int
+    wall_time_s: float
+    durations: np.ndarray  # per phase (s)
+    t: np.ndarray  # times of all mesh and collocation points (s), increasing
+    x: np.ndarray  # scaled states at those points, shape (n_points, nx)
+    u: np.ndarray  # modes at those points
+    q: np.ndarray  # cumulative cycle integrals of Engine.rates at those points
+    x0: np.ndarray  # scaled state at the cycle start
+    max_defect: float
+    p: np.ndarray
+    w: np.ndarray  # raw NLP solution (warm start)
+    lam_g: np.ndarray
+    mesh: dict[str, Any] = field(default_factory=dict)
+    free_values: dict[str, float] = field(default_factory=dict)
+    objective: float = 0.0
+
+    @property
+    def period(self) -> float:
+        return float(np.sum(self.durations))
+
+
+class CollocationProblem:
+    """NLP of the periodic cycle for one schedule and mesh (built once, solved many times)."""
+
+    def __init__(self, engine: Engine, schedule: CycleSchedule, n_intervals: int = 120, degree: int = 3,
+                 scheme: str = "radau", free_params: dict[str, tuple[float, float]] | None = None,
+                 objective: str | None = None, min_intervals_per_phase: int = 2, grading: float = 2.0,
+                 ipopt_options: dict[str, Any] | None = None, verbose: bool = False) -> None:
+        self.engine = engine
+        self.schedule = schedule
+        self.degree = degree
+        self.scheme = scheme
+        nx, nu, npar = engine.x.numel(), engine.u.numel(), engine.p.numel()
+        self.nx = nx
+        M = schedule.n_phases
+        self.T_ref = schedule.period
+        share = schedule.durations / schedule.period
+        counts = np.maximum(min_intervals_per_phase, np.round(share * n_intervals)).astype(int)
+        self.counts = counts
+        K = int(counts.sum())
+        self.K = K
+        tau, C, D, B = collocation_coefficients(degree, scheme)
+        self.tau, self.B = tau, B
+        phase_of = np.repeat(np.arange(M), counts)
+        self.phase_of = phase_of
+
+        X = ca.MX.sym("X", nx, K + 1)
+        XC = ca.MX.sym("XC", nx, K * degree)
+        theta = ca.MX.sym("theta", M)
+        P = ca.MX.sym("P", npar)
+        self.free = dict(free_params or {})
+        free_idx = [engine.param_index(path) for path in self.free]
+        Z = ca.MX.sym("Z", len(free_idx))
+        self.free_idx = free_idx
+        self.free_scale = np.array([max(abs(engine.p_values[i]), 1e-12) for i in free_idx])
+        entries = [P[i] for i in range(npar)]
+        for j, i in enumerate(free_idx):
+            entries[i] = Z[j] * self.free_scale[j]
+        p_used = ca.vertcat(*entries)
+
+        U = np.concatenate([np.tile(schedule.modes[phase_of[k]][:, None], (1, degree)) for k in range(K)], axis=1)
+        self.U = U
+        # interval k of phase j spans the fractions phi(i/N_j)..phi((i+1)/N_j) of T_j, phi(s) = s^grading:
+        # short intervals right after each switch, where the gas spaces equalise quickly
+        fractions = []
+        for j in range(M):
+            edges = np.linspace(0.0, 1.0, counts[j] + 1) ** grading
+            fractions += list(np.diff(edges))
+        self.fractions = np.array(fractions)
+        self.grading = grading
+        S = np.zeros((K, M))
+        for k in range(K):
+            S[k, phase_of[k]] = self.fractions[k]
+        H = self.T_ref * ca.mtimes(ca.DM(S), theta)  # interval lengths (K)
+        F = engine.rhs.map(K * degree)(XC, ca.DM(U), p_used)
+        R = engine.rates.map(K * degree)(XC, ca.DM(U), p_used)
+
+        g_coll, g_cont = [], []
+        Bq = ca.DM(B[1:])
+        q_parts = []
+        for k in range(K):
+            block = ca.horzcat(X[:, k], XC[:, k * degree:(k + 1) * degree])
+            Fk = F[:, k * degree:(k + 1) * degree]
+            g_coll.append(ca.vec(ca.mtimes(block, ca.DM(C[:, 1:])) - H[k] * Fk))
+            g_cont.append(X[:, k + 1] - ca.mtimes(block, ca.DM(D)))
+            q_parts.append(H[k] * ca.mtimes(R[:, k * degree:(k + 1) * degree], Bq))
+        q_cycle = sum(q_parts[1:], q_parts[0])
+
+        ends = np.cumsum(counts)  # boundary j (1..M) is at X[:, ends[j-1]]
+        tau_b = [0.0]
+        for j in range(M):
+            tau_b.append(tau_b[-1] + self.T_ref * theta[j])
+        period = tau_b[-1]
+        g_end = []
+        for j, end in enumerate(schedule.ends):
+            if end.kind == "root":
+                g_val = engine.roots(X[:, ends[j]], ca.DM(schedule.modes[j]), p_used)[end.root]
+                g_end.append(g_val)
+            else:
+                i = end.trigger
+                delay = p_used[engine.param_index(end.delay_path)]
+                elapsed = tau_b[j + 1] - tau_b[i] if i <= j else tau_b[j + 1] + period - tau_b[i]
+                g_end.append((elapsed - delay) / self.T_ref)
+        g_per = X[:, K] - X[:, 0]
+
+        w = ca.vertcat(ca.vec(X), ca.vec(XC), theta, Z)
+        g = ca.vertcat(*g_coll, *g_cont, *g_end, g_per)
+        self.n_w, self.n_g = w.numel(), g.numel()
+        rate_names = [s.name for s in engine.rate_signals]
+        if objective is None:
+            f = ca.MX(0.0)
+        elif objective == "net_power":
+            net = q_cycle[rate_names.index("pneumatic_work")] + q_cycle[rate_names.index("generator_work")]
+            f = -net / period  # maximise the cycle-mean net power (W)
+        else:
+            raise ValueError(f"unknown objective {objective!r} (allowed: None, 'net_power')")
+        self.objective = objective
+        opts = {"ipopt.print_level": 5 if verbose else 0, "print_time": verbose, "ipopt.sb": "yes",
+                "ipopt.tol": 1e-10, "ipopt.constr_viol_tol": 1e-10, "ipopt.max_iter": 300,
+                "ipopt.mu_strategy": "adaptive"}
+        if objective is None:
+            opts["ipopt.hessian_approximation"] = "exact"
+        opts.update(ipopt_options or {})
+        self.solver = ca.nlpsol("pss", "ipopt", {"x": w, "g": g, "f": f, "p": P}, opts)
+        self._unpack = ca.Function("unpack", [w], [X, XC, theta, Z])
+        self._q = ca.Function("q", [w, P], [ca.horzcat(*q_parts)])
+        self._g_fn = ca.Function("g", [w, P], [g])
+
+        # bounds: durations non-negative, masses and temperatures positive, free parameters in range
+        lbx = -np.inf * np.ones(self.n_w)
+        ubx = np.inf * np.ones(self.n_w)
+        n_xa = nx * (K + 1 + K * degree)
+        positive = [i for i, s in enumerate(engine.states) if s.name.endswith(".m") or s.name.endswith(".T")]
+        for block_start in range(0, n_xa, nx):
+            for i in positive:
+                lbx[block_start + i] = 1e-8
+        lbx[n_xa:n_xa + M] = 0.0
+        ubx[n_xa:n_xa + M] = 20.0
+        for j, (path, (lo, hi)) in enumerate(self.free.items()):
+            lbx[n_xa + M + j] = lo / self.free_scale[j]
+            ubx[n_xa + M + j] = hi / self.free_scale[j]
+        self.lbx, self.ubx = lbx, ubx
+        self.lbg = np.zeros(self.n_g)
+        self.ubg = np.zeros(self.n_g)
+        self.mesh = {"scheme": scheme, "degree": degree, "intervals": K, "intervals_per_phase": counts.tolist(),
+                     "phases": M}
+
+    # ---------------------------------------------------------------------------------------------
+    def mesh_times(self, durations: np.ndarray) -> tuple[list[float], list[float]]:
+        """Times of the interval starts (K+1, with the cycle end) and of the collocation points (K*degree)."""
+        tb = np.concatenate([[0.0], np.cumsum(durations)])
+        starts, points = [], []
+        t_k = 0.0
+        for k in range(self.K):
+            j = self.phase_of[k]
+            if k == 0 or self.phase_of[k - 1] != j:
+                t_k = tb[j]
+            h = durations[j] * self.fractions[k]
+            starts.append(t_k)
+            points += [t_k + tr * h for tr in self.tau[1:]]
+            t_k += h
+        starts.append(tb[-1])
+        return starts, points
+
+    def guess_by_integration(self, simulator, x0: np.ndarray, durations: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """Initial guess: the exact trajectory from ``x0`` through the schedule, integrated on the mesh."""
+        starts, points = self.mesh_times(durations)
+        times = sorted(set(starts[:-1] + points + [starts[-1]]))
+        nq = simulator.nq
+        y = np.concatenate([x0, np.zeros(nq)])
+        tb = np.concatenate([[0.0], np.cumsum(durations)])
+        states = [x0.copy()]
+        for a, b in zip(times[:-1], times[1:]):
+            j = min(int(np.searchsorted(tb, a, side="right")) - 1, self.schedule.n_phases - 1)
+            y = simulator._advance(y, self.schedule.modes[j], b - a, a)
+            states.append(y[: self.nx].copy())
+        return self.guess_from_trajectory(np.array(times), np.array(states), durations, p)
+
+    def guess_from_trajectory(self, times: np.ndarray, states: np.ndarray, durations: np.ndarray,
+                              p: np.ndarray) -> np.ndarray:
+        """Initial guess from a trajectory (times from the cycle start, scaled states), phase durations."""
+        pts_x, pts_c = self.mesh_times(durations)
+
+        def interp(ts):
+            return np.array([np.interp(ts, times, states[:, i]) for i in range(self.nx)])
+
+        Xg, XCg = interp(np.array(pts_x)), interp(np.array(pts_c))
+        z0 = np.ones(len(self.free_idx))
+        for j, i in enumerate(self.free_idx):
+            z0[j] = p[i] / self.free_scale[j]
+        return np.concatenate([Xg.ravel(order="F"), XCg.ravel(order="F"), durations / self.T_ref, z0])
+
+    def solve(self, p: np.ndarray, w0: np.ndarray, lam_g0: np.ndarray | None = None) -> CollocationSolution:
+        t0 = time.perf_counter()
+        args = dict(x0=w0, p=p, lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg)
+        if lam_g0 is not None:
+            args["lam_g0"] = lam_g0
+        sol = self.solver(**args)
+        wall = time.perf_counter() - t0
+        stats = self.solver.stats()
+        w = np.asarray(sol["x"]).ravel()
+        X, XC, theta, Z = (np.asarray(a) for a in self._unpack(w))
+        durations = theta.ravel() * self.T_ref
+        defect = float(np.max(np.abs(np.asarray(self._g_fn(w, p)).ravel())))
+        p_used = p.copy()
+        for j, i in enumerate(self.free_idx):
+            p_used[i] = float(Z.ravel()[j]) * self.free_scale[j]
+        # points in time order: interval start, then its collocation points
+        tb = np.concatenate([[0.0], np.cumsum(durations)])
+        starts, _ = self.mesh_times(durations)
+        q_int = np.asarray(self._q(w, p)).T  # (K, nq): integral over each interval
+        ts, xs, us, qs = [], [], [], []
+        q_acc = np.zeros(q_int.shape[1])
+        for k in range(self.K):
+            j = self.phase_of[k]
+            h = durations[j] * self.fractions[k]
+            t_k = starts[k]
+            ts.append(t_k)
+            xs.append(X[:, k])
+            us.append(self.schedule.modes[j])
+            qs.append(q_acc.copy())
+            for r in range(1, self.degree + 1):
+                if self.scheme == "radau" and r == self.degree:
+                    continue  # equals the next interval start
+                ts.append(t_k + self.tau[r] * h)
+                xs.append(XC[:, k * self.degree + r - 1])
+                us.append(self.schedule.modes[j])
+                qs.append(q_acc + self.tau[r] * q_int[k])  # for plotting only
+            q_acc = q_acc + q_int[k]
+        ts.append(tb[-1])
+        xs.append(X[:, self.K])
+        us.append(self.schedule.modes[-1])
+        qs.append(q_acc.copy())
+        status = stats.get("return_status", "unknown")
+        success = bool(stats.get("success", False)) and defect < 1e-6
+        return CollocationSolution(
+            success=success, status=status, iterations=int(stats.get("iter_count", -1)), wall_time_s=wall,
+            durations=durations, t=np.array(ts), x=np.array(xs), u=np.array(us), q=np.array(qs),
+            x0=X[:, 0].copy(), max_defect=defect, p=p_used, w=w, lam_g=np.asarray(sol["lam_g"]).ravel(),
+            mesh=dict(self.mesh), free_values={path: float(p_used[i]) for path, i in zip(self.free, self.free_idx)},
+            objective=float(sol["f"]),
+        )

@@ -1,0 +1,124 @@
+"""The mode schedule of one engine cycle: its phases, their modes and the events that end them.
+
+A cycle runs from one Poincare section to the next.  Between events the discrete modes (controlled
+valves, direction of dry friction) are constant; the schedule lists the phases j = 1..M with their modes
+``u_j`` and, for each phase end (boundary j), the condition that fixes it:
+
+* ``root``: a root function of the engine vanishes there (a column velocity at a top or bottom, a branch
+  level at a trigger level), g_r(x(tau_j)) = 0;
+* ``timed``: a valve action a constant delay after its trigger boundary i,
+  tau_j - tau_i = delay  (or tau_j + T - tau_i = delay when the trigger lies in the previous cycle),
+
+with tau_j = T_1 + ... + T_j the boundary times.  Boundary M is the section itself, so periodicity
+x(tau_M) = x(0) and the section condition pin the phase of the cycle.  Collocation and shooting both
+solve the same conditions, which are exactly those the time-stepping simulator applies.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..model import Engine
+from ..simulate import SimulationResult
+
+
+class ScheduleError(RuntimeError):
+    """A cycle schedule cannot be derived (no complete cycle, unsupported modes)."""
+
+
+@dataclass(frozen=True)
+class PhaseEnd:
+    kind: str  # 'root' or 'timed'
+    root: int = -1  # index into Engine.root_info (kind 'root')
+    trigger: int = -1  # boundary index of the trigger, 0..M-1 (kind 'timed'); 0 is the cycle start
+    delay_path: str = ""  # parameter path of the delay (kind 'timed')
+    label: str = ""
+
+
+@dataclass
+class CycleSchedule:
+    modes: list[np.ndarray]  # per phase, the mode vector u
+    ends: list[PhaseEnd]  # per phase, the condition at its end
+    durations: np.ndarray  # durations from the simulation (s), a guess for the solvers
+
+    @property
+    def n_phases(self) -> int:
+        return len(self.modes)
+
+    @property
+    def period(self) -> float:
+        return float(np.sum(self.durations))
+
+    def same_structure(self, other: "CycleSchedule") -> bool:
+        return (self.n_phases == other.n_phases and all(a == b for a, b in zip(self.ends, other.ends))
+                and all(np.array_equal(a, b) for a, b in zip(self.modes, other.modes)))
+
+    def describe(self, engine: Engine) -> list[str]:
+        lines = []
+        for j, (u, end, dur) in enumerate(zip(self.modes, self.ends, self.durations), start=1):
+            open_valves = [v.name for k, v in enumerate(engine.controlled_valves) if u[k] > 0.5]
+            lines.append(f"phase {j}: {dur * 1e3:8.3f} ms, open {open_valves or '-'}, ends at {end.label}")
+        return lines
+
+
+def _root_label(engine: Engine, root: int) -> str:
+    info = engine.root_info[root]
+    if info.kind == "velocity":
+        return f"velocity of column {engine.config.columns[info.column].name} = 0"
+    if info.kind == "level":
+        return f"level of {info.branch} = {info.level_path}"
+    return f"{info.kind} root {root}"
+
+
+def schedule_from_simulation(result: SimulationResult) -> tuple[CycleSchedule, np.ndarray, float]:
+    """Schedule of the last complete cycle of a simulation, with the state at its start and its start time."""
+    engine = result.engine
+    if len(result.sections) < 2:
+        raise ScheduleError("the simulation has no complete cycle (fewer than two Poincare sections)")
+    t_a, x_a, _ = result.sections[-2]
+    t_b = result.sections[-1][0]
+    period = t_b - t_a
+    nv, nc = len(engine.controlled_valves), len(engine.config.columns)
+    start = [b for b in result.boundaries if abs(b.time - t_a) < 1e-12]
+    if not start:
+        raise ScheduleError("the cycle start is not among the recorded boundaries")
+    kept = [start[-1]]
+    for b in result.boundaries:
+        if not t_a + 1e-12 < b.time <= t_b + 1e-12:
+            continue
+        changes = not np.array_equal(b.u_before, b.u_after)
+        if changes or b.schedules or b.section or b.timed:
+            kept.append(b)
+    if not kept[-1].section:
+        raise ScheduleError("the last boundary of the cycle is not the Poincare section")
+    for b in kept:
+        if np.any(b.u_after[nv + nc:] > 0.5):
+            raise ScheduleError("a column sticks during the cycle (dry friction): periodic solve not supported")
+    times = np.array([b.time for b in kept])
+    modes = [kept[j - 1].u_after.copy() for j in range(1, len(kept))]
+    ends: list[PhaseEnd] = []
+    section_roots = [i for i in kept[-1].roots if engine.root_info[i].kind == "velocity"]
+    for j in range(1, len(kept)):
+        b = kept[j]
+        if b.roots:
+            roots = b.roots
+            if b.section and section_roots:
+                roots = section_roots
+            root = roots[0]
+            ends.append(PhaseEnd("root", root=root, label=_root_label(engine, root)))
+        elif b.timed:
+            t_trig, path = b.timed[0]
+            idx = [i for i in range(len(kept) - 1) if abs(times[i] - t_trig) < 1e-9]
+            if not idx:  # trigger in the previous cycle: look one period later
+                idx = [i for i in range(1, len(kept)) if abs(times[i] - (t_trig + period)) < 1e-9]
+            if not idx:
+                raise ScheduleError(f"the trigger of the delayed action at t = {b.time:.6g} s ({path}) is not a "
+                                    "boundary of the cycle")
+            trigger = idx[0] % (len(kept) - 1)
+            ends.append(PhaseEnd("timed", trigger=trigger, delay_path=path, label=f"{path} after boundary {trigger}"))
+        else:
+            raise ScheduleError(f"boundary at t = {b.time:.6g} s has no cause")
+    durations = np.diff(times)
+    return CycleSchedule(modes=modes, ends=ends, durations=durations), x_a.copy(), t_a
