@@ -416,7 +416,7 @@ def test_open_u_viscous_decrement(source):
     # tight tolerances: at the default rtol 1e-8 / atol 1e-9 the integrator itself damps the oscillation
     # by ~1.7e-5 of the amplitude per cycle (measured on the frictionless U), which would be 1e-3 of the
     # small laminar decrement; at 1e-11 that numerical damping is ~1e-9 per cycle
-    result = Simulator(engine, rtol=1e-11, atol=1e-12).run(t_end=4.0)
+    result = Simulator(engine, rtol=1e-11, atol=1e-12).run(t_end=5.5)  # tops at 1.34, 2.68, 4.02, 5.36 s
     k = RHO * G * A1 * 2
     m = RHO * A1 * 0.883
     zeta = c / (2 * math.sqrt(k * m))
