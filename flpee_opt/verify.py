@@ -37,16 +37,18 @@ import copy
 import json
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
+import yaml
 from scipy.integrate import quad, solve_ivp
 from scipy.linalg import eigh
-from scipy.optimize import brentq
+from scipy.optimize import brentq, minimize_scalar
 
-from .config import EngineModel, apply_override, build_model, load_raw, _override_items
+from .config import EngineModel, ModelError, apply_override, build_model, load_raw
 
 #: standard gravity (m/s^2), the value of the model (ISO 80000-3)
 G_STANDARD = 9.80665
@@ -176,11 +178,13 @@ def _build(raw: dict[str, Any], extra: dict[str, Any] | None = None):
     return cfg, build_engine(cfg)
 
 
-def _simulate(engine, cfg: EngineModel, t_end: float | None = None):
+def _simulate(engine, cfg: EngineModel, min_t_end: float = 0.0):
+    """Run the model to the case file's ``simulation.t_end``, or longer if the reference needs it
+    (``min_t_end``, derived from the parameters, so that overrides keep the check inside the run)."""
     from .simulate import Simulator
 
     sim = cfg.simulation
-    result = Simulator(engine).run(t_end=sim.t_end if t_end is None else t_end, output_step=sim.output_step)
+    result = Simulator(engine).run(t_end=max(sim.t_end, min_t_end), output_step=sim.output_step)
     if result.status == "stopped":
         raise RuntimeError(f"simulation stopped early: {result.message}")
     return result
@@ -197,6 +201,17 @@ def _extrema(result, engine, branch: str, kind: str) -> tuple[np.ndarray, np.nda
     column = engine.config.columns[ci].name
     evs = [e for e in result.events if e.kind == kind and e.label == branch]
     return np.array([e.time for e in evs]), np.array([_column_x(engine, column, e.x) for e in evs])
+
+
+def _parabolic_peak(t: np.ndarray, y: np.ndarray, i: int) -> tuple[float, float]:
+    """Vertex (t, y) of the parabola through samples i-1, i, i+1 (the sample itself at an end)."""
+    if i <= 0 or i >= len(t) - 1:
+        return float(t[i]), float(y[i])
+    a, b, c = np.polyfit(t[i - 1:i + 2] - t[i], y[i - 1:i + 2], 2)
+    if a >= 0:
+        return float(t[i]), float(y[i])
+    tv = -b / (2 * a)
+    return float(t[i] + tv), float(c - b * b / (4 * a))
 
 
 def _frequency(times: np.ndarray) -> float:
@@ -265,6 +280,16 @@ def _column_props(cfg: EngineModel, column) -> _Col:
     return _Col(column.name, b1.name, A1, A2, b1.rest_level, b2.rest_level, b1.cylinder_height,
                 b2.cylinder_height, mass, rho * G_STANDARD * A1 * (1.0 + A1 / A2), viscous, turbulent,
                 fr.dry_force, column.generator.damping)
+
+def _require_only(case: str, col: _Col, allowed: set[str]) -> None:
+    """The reference of a case models only some losses: refuse a configuration with others (an override
+    that adds them) rather than report a misleading failure."""
+    losses = {"dry friction": col.dry, "viscous friction": col.viscous, "turbulent friction": col.turbulent,
+              "generator": col.generator}
+    extra = [f"{name} ({value:g})" for name, value in losses.items() if value > 0 and name not in allowed]
+    if extra:
+        raise ValueError(f"{case}: the reference does not model {', '.join(extra)} of column {col.name!r}"
+                         + (f"; it allows only {', '.join(sorted(allowed))}" if allowed else "; set it to zero"))
 
 
 class _Mechanics:
@@ -389,9 +414,16 @@ class _Mechanics:
         assert self.n_cols == 1
         col = self.cols[0]
         t, y = 0.0, np.concatenate([self.x0, self.v0])
-        direction = np.array([1.0 if y[1] >= 0 else -1.0])
         ts, xs, turning = [np.array([0.0])], [np.array([y[0]])], []
         stop_time, stop_x = math.nan, math.nan
+        if y[1] != 0:
+            direction = np.array([math.copysign(1.0, y[1])])
+        else:  # released at rest: it slides along the spring force, or never moves
+            spring = self.force(y[:1])[0]
+            if abs(spring) <= col.dry:
+                return {"t": np.array([0.0, t_end]), "x": np.array([y[0], y[0]]), "turning": [],
+                        "stop_time": 0.0, "stop_x": y[0]}
+            direction = np.array([math.copysign(1.0, spring)])
 
         def vel(_t, yy):
             return yy[1]
@@ -399,7 +431,7 @@ class _Mechanics:
         vel.terminal = True
         while t < t_end:
             vel.direction = -direction[0]
-            sol = solve_ivp(lambda _t, yy: self.rhs(yy, direction), (t, t_end), y, method="DOP853",
+            sol = solve_ivp(lambda _t, yy, d=direction: self.rhs(yy, d), (t, t_end), y, method="DOP853",
                             rtol=1e-12, atol=1e-14, events=vel, dense_output=True)
             grid = np.linspace(t, sol.t[-1], 200)
             ts.append(grid)
@@ -455,7 +487,7 @@ class _Tank:
     r: float
 
     @classmethod
-    def from_config(cls, cfg: EngineModel) -> "_Tank":
+    def from_config(cls, cfg: EngineModel) -> _Tank:
         tanks = [c for c in cfg.chambers if not c.branches]
         if len(tanks) != 1:
             raise ValueError("the tank reference needs exactly one fixed-volume chamber")
@@ -537,13 +569,16 @@ def _sample(result, engine, name: str) -> np.ndarray:
 
 def _case_tus1(raw: dict[str, Any], case: str) -> CaseResult:
     cfg, engine = _build(raw)
+    if len(cfg.columns) != 1 or cfg.chambers:
+        raise ValueError(f"{case}: one column with both heads open (no chambers) expected")
     col = _column_props(cfg, cfg.columns[0])
+    _require_only(case, col, set())
     column = cfg.columns[0]
     pieces = [(b.rest_level, _area(b.diameter)) for b in column.branches]
     pieces += [(s.length, _area(s.diameter)) for s in column.segments]
     # closed form: f = sqrt(g (1/A1 + 1/A2) / sum L_i/A_i) / (2 pi)
     f_ref = math.sqrt(G_STANDARD * (1 / col.A1 + 1 / col.A2) / sum(length / a for length, a in pieces)) / (2 * math.pi)
-    result = _simulate(engine, cfg)
+    result = _simulate(engine, cfg, 5.0 / f_ref)
     t_top, _ = _extrema(result, engine, col.branch1, "top")
     f_model = _frequency(t_top)
     checks = [Check(case, "frequency f (Hz)", f_model, f_ref, 2e-3)]
@@ -553,11 +588,12 @@ def _case_tus1(raw: dict[str, Any], case: str) -> CaseResult:
         checks.append(Check(case, "frequency f, uniform: sqrt(2g/L)/2pi (Hz)", f_model,
                             math.sqrt(2 * G_STANDARD / L) / (2 * math.pi), 2e-3))
     w = 2 * math.pi * f_ref
-    x0, v0 = column.initial.displacement, column.initial.velocity
+    x_eq = (col.h2 - col.h1) / (1 + col.A1 / col.A2)  # equal free-surface heights
+    x0, v0 = column.initial.displacement - x_eq, column.initial.velocity
     t = result.t
     panel = Panel(f"{case}: open heads, free oscillation", "t (s)", f"x of {col.branch1} (mm)", [
         Curve("model", t, 1e3 * _sample(result, engine, f"{column.name}.x")),
-        Curve(f"reference, f = {f_ref:.4f} Hz", t, 1e3 * (x0 * np.cos(w * t) + v0 / w * np.sin(w * t)), "--"),
+        Curve(f"reference, f = {f_ref:.4f} Hz", t, 1e3 * (x_eq + x0 * np.cos(w * t) + v0 / w * np.sin(w * t)), "--"),
     ])
     return CaseResult(case, checks, [panel], config=cfg)
 
@@ -566,12 +602,13 @@ def _case_tus2(raw: dict[str, Any], case: str) -> CaseResult:
     cfg, engine = _build(raw)
     mech = _Mechanics(cfg)
     col = mech.cols[0]
+    _require_only(case, col, set())
     column = cfg.columns[0]
     x_eq = mech.equilibrium()
     # closed form, small amplitude: k = rho g A1 (1 + A1/A2) + gamma A1^2 (p1/V1 + p2/V2)
     k = mech.stiffness(x_eq)[0, 0]
     f_small_ref = math.sqrt(k / col.mass) / (2 * math.pi)
-    small = _simulate(engine, cfg)
+    small = _simulate(engine, cfg, 5.0 / f_small_ref)
     f_small = _frequency(_extrema(small, engine, col.branch1, "top")[0])
 
     # large amplitude: turning point at a fraction of the head clearance, launched from the initial position
@@ -581,17 +618,17 @@ def _case_tus2(raw: dict[str, Any], case: str) -> CaseResult:
         raise ValueError("large-amplitude run: the initial position is above the requested turning point")
     v0_large = math.sqrt(2 * energy / col.mass)
     cfg_l, engine_l = _build(raw, {f"columns.{column.name}.initial.velocity": v0_large})
-    large = _simulate(engine_l, cfg_l)
+    large = _simulate(engine_l, cfg_l, 5.0 / f_small_ref)
     t_top_l, x_top_l = _extrema(large, engine_l, col.branch1, "top")
     f_large = _frequency(t_top_l)
-    ref = mech.integrate(cfg.simulation.t_end, v0=np.array([v0_large]))
+    ref = mech.integrate(large.t_final, v0=np.array([v0_large]))
     f_large_ref = _frequency(ref.t_events[0])
     # peak pressure above branch 1 at the top of the large swing: adiabatic p0 (V0 / V(x_top))^gamma
     head1 = next(c.name for c in cfg.chambers if col.branch1 in c.branches)
     first_top = next((e for e in large.events if e.kind == "top" and e.label == col.branch1), None)
     p_top_model = _outputs_at(engine_l, first_top.x, large.p)[f"{head1}.p"] if first_top else math.nan
     ref_top = ref.y_events[0][0][0] if len(ref.t_events[0]) else math.nan
-    p_top_ref = float(mech.pressures(np.array([ref_top]))[list(c.name for c in cfg.chambers).index(head1)])
+    p_top_ref = float(mech.pressures(np.array([ref_top]))[[c.name for c in cfg.chambers].index(head1)])
     checks = [
         Check(case, "f, small amplitude (Hz) vs closed form", f_small, f_small_ref, 5e-3),
         Check(case, f"f, large amplitude {1e3 * (x_top - x_eq[0]):.0f} mm (Hz) vs scipy ODE", f_large, f_large_ref, 5e-3),
@@ -618,16 +655,21 @@ def _case_tus3(raw: dict[str, Any], case: str) -> CaseResult:
     x_eq = float(mech.equilibrium()[0])
     k = float(mech.stiffness(np.array([x_eq]))[0, 0])
     F = col.dry
-    result = _simulate(engine, cfg)
+    ref = mech.stick_slip(max(cfg.simulation.t_end, 1e3 * math.sqrt(col.mass / k)))
+    result = _simulate(engine, cfg, 1.2 * ref["stop_time"] if math.isfinite(ref["stop_time"]) else 0.0)
     _, x_tops = _extrema(result, engine, col.branch1, "top")
     sticks = [e for e in result.events if e.kind == "stick"]
     t_stop = sticks[0].time if sticks else math.nan
     x_stop = _column_x(engine, column.name, sticks[0].x) if sticks else math.nan
     decrement = float(np.mean(-np.diff(x_tops))) if len(x_tops) >= 2 else math.nan
-    ref = mech.stick_slip(cfg.simulation.t_end)
-    checks = [
-        Check(case, "amplitude decrement per cycle (m) vs 4F/k", decrement, 4 * F / k, 5e-3),
-        Check(case, "stop time (s) vs scipy stick-slip", t_stop, ref["stop_time"], 5e-3),
+    period = 2 * math.pi * math.sqrt(col.mass / k)
+    checks = []
+    pure_dry = col.viscous == 0 and col.turbulent == 0 and col.generator == 0
+    if pure_dry and len(ref["turning"]) >= 4:  # 4F/k holds for dry friction alone, with at least two tops
+        checks.append(Check(case, "amplitude decrement per cycle (m) vs 4F/k", decrement, 4 * F / k, 5e-3))
+    checks += [
+        Check(case, "stop time (s) vs scipy stick-slip", t_stop, ref["stop_time"], 5e-3, mode="scaled",
+              scale=ref["stop_time"] if ref["stop_time"] > 0 else period),
         Check(case, "rest position (m) vs scipy stick-slip; error / (F/k)", x_stop, ref["stop_x"], 5e-3,
               mode="scaled", scale=F / k),
         Check(case, "|x_rest - x_eq| (m) vs dead band F/k, upper bound", abs(x_stop - x_eq), F / k, 0.0,
@@ -644,6 +686,7 @@ def _case_tus4(raw: dict[str, Any], case: str) -> CaseResult:
     cfg, engine = _build(raw)
     mech = _Mechanics(cfg)
     col = mech.cols[0]
+    _require_only(case, col, {"viscous friction", "generator"})
     column = cfg.columns[0]
     x_eq = float(mech.equilibrium()[0])
     k = float(mech.stiffness(np.array([x_eq]))[0, 0])
@@ -652,7 +695,7 @@ def _case_tus4(raw: dict[str, Any], case: str) -> CaseResult:
     delta_ref = 2 * math.pi * zeta / math.sqrt(1 - zeta**2)
     wn = math.sqrt(k / col.mass)
     fd_ref = wn * math.sqrt(1 - zeta**2) / (2 * math.pi)
-    result = _simulate(engine, cfg)
+    result = _simulate(engine, cfg, 5.0 / fd_ref)
     t_tops, x_tops = _extrema(result, engine, col.branch1, "top")
     amp = x_tops - x_eq
     delta = float(np.mean(np.log(amp[:-1] / amp[1:]))) if len(amp) >= 2 else math.nan
@@ -674,12 +717,13 @@ def _case_tus5(raw: dict[str, Any], case: str) -> CaseResult:
     cfg, engine = _build(raw)
     mech = _Mechanics(cfg)
     col = mech.cols[0]
+    _require_only(case, col, {"turbulent friction"})
     column = cfg.columns[0]
     x_eq = float(mech.equilibrium()[0])
     k = float(mech.stiffness(np.array([x_eq]))[0, 0])
     w = math.sqrt(k / col.mass)
     c = col.turbulent
-    result = _simulate(engine, cfg)
+    result = _simulate(engine, cfg, 2 * math.pi * 6 / w)
     # cycle by cycle between successive tops of branch 1 (Poincare sections carry the cumulative integrals)
     kq = [s.name for s in engine.rate_signals].index("friction_work")
     ix = engine.state_index(f"{column.name}.x")
@@ -698,9 +742,12 @@ def _case_tus5(raw: dict[str, Any], case: str) -> CaseResult:
         Check(case, "hyperbolic decay d(1/X)/cycle (1/m) vs 8c/(3m)", slope, 8 * c / (3 * col.mass), 5e-3),
     ]
     n = np.arange(len(amp))
+    x_start = math.hypot(mech.x0[0] - x_eq, mech.v0[0] / w)  # harmonic amplitude at the start
+    envelope = 1.0 / (1.0 / x_start + 4 * c * w * result.t / (3 * math.pi * col.mass))
     panels = [
         Panel(f"{case}: turbulent friction c = {c:g} N s^2/m^2", "t (s)", "x (mm)", [
-            Curve("model", result.t, 1e3 * _sample(result, engine, f"{column.name}.x"))]),
+            Curve("model", result.t, 1e3 * _sample(result, engine, f"{column.name}.x")),
+            Curve("envelope 1/X = 1/X0 + 4 c w t / (3 pi m)", result.t, 1e3 * (x_eq + envelope), "--")]),
         Panel(f"{case}: amplitude decay", "cycle", "1/X (1/m)", [
             Curve("model tops", n, inv, "o"),
             Curve("reference slope 8c/(3m)", n, inv[0] + 8 * c / (3 * col.mass) * n, "--")]),
@@ -720,17 +767,20 @@ def _case_tus11a(raw: dict[str, Any], case: str) -> CaseResult:
     def p_ref(t):
         return tank.m0 * tank.r * T_ref(t) / tank.V
 
-    result = _simulate(engine, cfg)
+    result = _simulate(engine, cfg, 2.2 * tau)
     t = result.t
     T_model, p_model = _sample(result, engine, f"{name}.T"), _sample(result, engine, f"{name}.p")
-    t_check = min(tau, result.t_final)
-    t2 = min(2 * tau, result.t_final)
+    # time constant of the model: the time at which T has covered 1 - 1/e of its rise
+    rise = (T_model - tank.T0) / (tank.Tw - tank.T0)
+    k = int(np.argmax(rise >= 1 - math.exp(-1)))
+    tau_model = float(np.interp(1 - math.exp(-1), rise[k - 1:k + 1], t[k - 1:k + 1])) if k > 0 else math.nan
+    t1 = 0.5 * result.t_final  # a fixed time of the run
     checks = [
-        Check(case, f"T at t = tau = {t_check:.3g} s (K) vs exponential", float(np.interp(t_check, t, T_model)),
-              float(T_ref(t_check)), 1e-3),
-        Check(case, f"T - T0 at t = 2 tau (K) vs exponential", float(np.interp(t2, t, T_model)) - tank.T0,
-              float(T_ref(t2)) - tank.T0, 1e-3),
-        Check(case, f"p at t = 2 tau (Pa) vs m r T / V", float(np.interp(t2, t, p_model)), float(p_ref(t2)), 1e-3),
+        Check(case, "time constant: T reaches 63.2 % of its rise (s) vs m cv / G", tau_model, tau, 1e-3),
+        Check(case, f"T - T0 at t = {t1:.3g} s (K) vs exponential", float(np.interp(t1, t, T_model)) - tank.T0,
+              float(T_ref(t1)) - tank.T0, 1e-3),
+        Check(case, f"p at t = {t1:.3g} s (Pa) vs m r T / V", float(np.interp(t1, t, p_model)), float(p_ref(t1)),
+              1e-3),
     ]
     panels = [
         Panel(f"{case}: tank temperature (tau = {tau:.3g} s)", "t (s)", "T (K)", [
@@ -745,24 +795,31 @@ def _case_tus11b(raw: dict[str, Any], case: str) -> CaseResult:
     cfg, engine = _build(raw)
     tank = _Tank.from_config(cfg)
     name = next(c.name for c in cfg.chambers if not c.branches)
-    result = _simulate(engine, cfg)
+    tau = tank.m0 * tank.cv / tank.G if tank.G > 0 else cfg.simulation.t_end
+    probe = tank.integrate(max(cfg.simulation.t_end, 5 * tau))
+    grid = np.linspace(0.0, probe.t[-1], 5001)
+    t_peak_probe = float(grid[int(np.argmax(tank.state(probe, grid)[2]))])
+    result = _simulate(engine, cfg, 2.0 * t_peak_probe)
     ref = tank.integrate(result.t_final)
     t = result.t
     p_model, m_model = _sample(result, engine, f"{name}.p"), _sample(result, engine, f"{name}.m")
     m_ref, T_ref, p_ref = tank.state(ref, t)
+    # peak of the model: parabola through the largest sample and its neighbours; of the reference: maximum
+    # of its dense output
     i_pk = int(np.argmax(p_model))
-    # peak of the reference on a fine grid
+    t_pk, p_pk = _parabolic_peak(t, p_model, i_pk)
     fine = np.linspace(0.0, result.t_final, 20001)
-    p_fine = tank.state(ref, fine)[2]
-    j_pk = int(np.argmax(p_fine))
+    j_pk = int(np.argmax(tank.state(ref, fine)[2]))
+    opt = minimize_scalar(lambda tt: -float(tank.state(ref, tt)[2]), bounds=(fine[max(j_pk - 1, 0)],
+                          fine[min(j_pk + 1, len(fine) - 1)]), method="bounded", options={"xatol": 1e-10})
+    t_pk_ref, p_pk_ref = float(opt.x), -float(opt.fun)
     valve = next(v for v in cfg.valves)
     m_dot_model = _sample(result, engine, f"{valve.name}.m_dot")
     m_dot_ref = np.array([_svw_mass_flow(tank.cd_area, pp, TT, tank.p_amb, tank.gamma, tank.r)
                           for pp, TT in zip(p_ref, T_ref)])
     checks = [
-        Check(case, "peak gauge pressure (Pa) vs scipy tank ODE", float(p_model[i_pk]) - tank.p_amb,
-              float(p_fine[j_pk]) - tank.p_amb, 5e-3),
-        Check(case, "time of the peak (s) vs scipy tank ODE", float(t[i_pk]), float(fine[j_pk]), 2e-2),
+        Check(case, "peak gauge pressure (Pa) vs scipy tank ODE", p_pk - tank.p_amb, p_pk_ref - tank.p_amb, 5e-3),
+        Check(case, "time of the peak (s) vs scipy tank ODE", t_pk, t_pk_ref, 5e-3),
         Check(case, f"mass discharged by t = {result.t_final:.3g} s (kg) vs scipy tank ODE",
               tank.m0 - float(m_model[-1]), tank.m0 - float(m_ref[-1]), 5e-3),
         Check(case, "discharge flow at the peak (kg/s) vs scipy tank ODE", float(m_dot_model[i_pk]),
@@ -807,35 +864,26 @@ def _case_tus12(raw: dict[str, Any], case: str) -> CaseResult:
         def T_closed(t):
             return tank.T0 * (1 + (g - 1) / 2 * K * np.asarray(t)) ** (-2.0)
 
-    result = _simulate(engine, cfg)
-    t = result.t
-    p_model, T_model = _sample(result, engine, f"{name}.p"), _sample(result, engine, f"{name}.T")
-    ref = tank.integrate(result.t_final, stop_gauge=1e-3 * (tank.p0 - tank.p_amb))
-    _, T_ref, p_ref = tank.state(ref, t)
-    t_half = 0.5 * t_c
     # the subsonic phase: the time at which the gauge pressure falls to 5 % of its value at the end of choking
     gauge_c = tank.p0 * ratio_c - tank.p_amb
     target = tank.p_amb + 0.05 * gauge_c
-    fine = np.linspace(t_c, result.t_final, 40001)
-    p_fine = tank.state(ref, fine)[2]
-    below = np.where(p_fine <= target)[0]
+    ref = tank.integrate(cfg.simulation.t_end + 100 * t_c, stop_gauge=0.01 * gauge_c)
+    t_ref5 = brentq(lambda tt: float(tank.state(ref, tt)[2]) - target, t_c, float(ref.t[-1]), xtol=1e-12)
+    result = _simulate(engine, cfg, 1.1 * t_ref5)
+    t = result.t
+    p_model, T_model = _sample(result, engine, f"{name}.p"), _sample(result, engine, f"{name}.T")
+    _, T_ref, p_ref = tank.state(ref, t)
+    t_half = 0.5 * t_c
+    k = int(np.argmax(p_model <= target))  # first sample below the target (the run goes past it)
+    t_mod5 = float(np.interp(target, [p_model[k], p_model[k - 1]], [t[k], t[k - 1]])) if k > 0 else math.nan
     checks = [
         Check(case, f"p at t_c/2 = {t_half:.3g} s (Pa) vs closed form", float(np.interp(t_half, t, p_model)),
               float(p_closed(t_half)), 5e-3),
         Check(case, f"p at end of choking t_c = {t_c:.3g} s (Pa) vs closed form",
               float(np.interp(t_c, t, p_model)), float(p_closed(t_c)), 5e-3),
         Check(case, "T at t_c (K) vs closed form", float(np.interp(t_c, t, T_model)), float(T_closed(t_c)), 5e-3),
+        Check(case, "subsonic: time to 5 % of the choked-end gauge (s) vs scipy tank ODE", t_mod5, t_ref5, 5e-3),
     ]
-    if below.size and p_model[-1] <= target:
-        j = below[0]
-        t_ref5 = float(np.interp(target, p_fine[j - 1:j + 1][::-1], fine[j - 1:j + 1][::-1]))
-        k = int(np.where(p_model <= target)[0][0])
-        t_mod5 = float(np.interp(target, [p_model[k], p_model[k - 1]], [t[k], t[k - 1]]))
-        checks.append(Check(case, "subsonic: time to 5 % of the choked-end gauge (s) vs scipy tank ODE",
-                            t_mod5, t_ref5, 5e-3))
-    else:
-        checks.append(Check(case, "subsonic: time to 5 % of the choked-end gauge (s) vs scipy tank ODE",
-                            math.nan, math.nan, 5e-3, note="t_end too short"))
     tc_mask = t <= t_c
     panels = [
         Panel(f"{case}: {'isothermal' if isothermal else 'adiabatic'} blowdown", "t (s)", "p (bar)", [
@@ -857,8 +905,8 @@ def _case_tus13(raw: dict[str, Any], case: str) -> CaseResult:
         raise ValueError(f"{case}: the tank needs a wall exchange")
     K = tank.K(tank.Tw)
     t_c = -math.log(tank.p_amb / tank.critical_ratio / tank.p0) / K
-    result = _simulate(engine, cfg)
-    t_chk = min(t_c, result.t_final)
+    result = _simulate(engine, cfg, 1.05 * t_c)
+    t_chk = t_c
     t = result.t
     p_model, m_model = _sample(result, engine, f"{name}.p"), _sample(result, engine, f"{name}.m")
     heat = _rate(result, engine, "heat_input", final=False)
@@ -903,17 +951,17 @@ def _case_tus12c(raw: dict[str, Any], case: str) -> CaseResult:
     col = _column_props(cfg, column)
     heads = [c for c in cfg.chambers if c.branches]
     tanks = [c for c in cfg.chambers if not c.branches]
-    if len(heads) != 1 or len(tanks) != 1 or len(cfg.valves) != 1 or len(heads[0].branches) != 1:
+    if len(heads) != 1 or len(tanks) != 1 or len(cfg.valves) != 1 or len(heads[0].branches) != 1 \
+            or {cfg.valves[0].from_, cfg.valves[0].to} != {heads[0].name, tanks[0].name}:
         raise ValueError(f"{case}: expected one tank, one head over one branch, one valve between them")
     head, tank, valve = heads[0], tanks[0], cfg.valves[0]
     j = [b.name for b in column.branches].index(head.branches[0])
     br = column.branches[j]
     sgn = -1.0 if j == 0 else 1.0  # dV_head/dx
-    p_amb, T_amb = cfg.ambient.pressure, cfg.ambient.temperature
+    p_amb = cfg.ambient.pressure
     g, r, rho = cfg.gas.gamma, cfg.gas.gas_constant, cfg.liquid.density
     cv, cp = r / (g - 1), g * r / (g - 1)
     cd_area = valve.discharge_coefficient * _area(valve.diameter)
-    sign_valve = 1.0 if valve.from_ == tank.name else -1.0
     V_t = tank.volume
 
     def V_h(x):
@@ -943,25 +991,33 @@ def _case_tus12c(raw: dict[str, Any], case: str) -> CaseResult:
         acc = (force - col.viscous * v - col.turbulent * v * abs(v) - col.generator * v) / col.mass
         return [v, acc, -md, -H + wall(tank, Tt), md, H - ph * dVh + wall(head, Th)]
 
-    del sign_valve  # the reference handles both flow directions
-    t_end = cfg.simulation.t_end
-    result = _simulate(engine, cfg)
-    # first swing of the reference: up to 1.5 periods of the model's first cycle, fine steps
-    t_ref_end = min(t_end, 2.0)
+    # settle to the closed-form equilibrium: the viscous envelope decays as exp(-c t / (2 m)) whatever the
+    # stiffness (the orifice adds damping): run for a 1e-4 decay at least
+    c_lin = col.viscous + col.generator
+    result = _simulate(engine, cfg, 2 * col.mass * math.log(1e4) / c_lin if c_lin > 0 else 0.0)
+    # reference over the first swings: one period of the softest spring (gravity + isothermal head and tank
+    # together), an upper bound of the time to the first turning point
+    k_soft = col.k_gravity + p_amb * col.A1**2 / (V_t + V_h(x0))
+    t_ref_end = min(result.t_final, 2 * math.pi * math.sqrt(col.mass / k_soft))
     y0 = [x0, v0, mt0, mt0 * cv * Tt0, mh0, mh0 * cv * Th0]
     ref = solve_ivp(rhs, (0.0, t_ref_end), y0, method="Radau", rtol=1e-10,
-                    atol=[1e-12, 1e-12, 1e-14 * mt0, 1e-10, 1e-14 * mh0, 1e-10], dense_output=True, max_step=1e-3)
+                    atol=[1e-12, 1e-12, 1e-14 * mt0, 1e-10, 1e-14 * mh0, 1e-10], dense_output=True, max_step=2e-3)
     if not ref.success:
         raise RuntimeError(f"{case}: reference integration failed: {ref.message}")
-    # first extremum of the column in the direction the head pushes it
+    fine = np.linspace(0.0, t_ref_end, 100001)
+    x_fine, v_fine = ref.sol(fine)[:2]
+    flips = np.where(np.sign(v_fine[1:]) * np.sign(v_fine[:-1]) < 0)[0]  # true reversals, not the start at rest
+    if flips.size:
+        i1 = int(flips[0])
+        t_first_ref = float(brentq(lambda tt: ref.sol(tt)[1], fine[i1], fine[i1 + 1], xtol=1e-13))
+        x_first_ref = float(ref.sol(t_first_ref)[0])
+    else:
+        t_first_ref = x_first_ref = math.nan
+    # first extremum of the model in the direction the head pushes the column (events at the start skipped)
     push_kind = "bottom" if j == 0 else "top"
     t_ext, x_ext = _extrema(result, engine, col.branch1, push_kind)
-    fine = np.linspace(0.0, t_ref_end, 200001)
-    x_fine = ref.sol(fine)[0]
-    v_fine = ref.sol(fine)[1]
-    flips = np.where(np.sign(v_fine[1:]) * np.sign(v_fine[:-1]) < 0)[0]  # true reversals, not the start at rest
-    k1 = flips[0] if flips.size else len(fine) - 1
-    t_first_ref, x_first_ref = float(fine[k1]), float(x_fine[k1])
+    keep = t_ext > 0.1 * t_first_ref if math.isfinite(t_first_ref) else t_ext > 0
+    t_ext, x_ext = t_ext[keep], x_ext[keep]
 
     # closed-form final state: walls hold each gas at its wall temperature; pressures equal; gravity balance
     M = mt0 + mh0
@@ -1005,17 +1061,17 @@ def _case_tus21(raw: dict[str, Any], case: str) -> CaseResult:
     cfg, engine = _build(raw)
     mech = _Mechanics(cfg)
     col = mech.cols[0]
-    column = cfg.columns[0]
+    _require_only(case, col, {"viscous friction", "generator"})
     x_eq = float(mech.equilibrium()[0])
-    result = _simulate(engine, cfg)
+    k = float(mech.stiffness(np.array([x_eq]))[0, 0])
+    zeta = (col.generator + col.viscous) / (2 * math.sqrt(k * col.mass))
+    result = _simulate(engine, cfg, math.log(1e7) / (2 * zeta * math.sqrt(k / col.mass)) if zeta > 0 else 0.0)
     dE, terms = _energy_terms(result, engine)
     w_gen, w_fric = terms["generator_work"], terms["friction_work"]
     # initial mechanical energy above the equilibrium: kinetic + potential of the reduced model
     e_mech = 0.5 * col.mass * mech.v0[0] ** 2 + mech.potential(mech.x0[0], x_eq)
     share = col.generator / (col.generator + col.viscous)
     # energy left at t_end (reference decay of a linear oscillator, zeta from the closed form)
-    k = float(mech.stiffness(np.array([x_eq]))[0, 0])
-    zeta = (col.generator + col.viscous) / (2 * math.sqrt(k * col.mass))
     left = math.exp(-2 * zeta * math.sqrt(k / col.mass) * result.t_final)
     checks = [
         Check(case, "energy: E(0) - E(t) (J) vs W_gen + W_fric", -dE, w_gen + w_fric, 1e-6),
@@ -1037,6 +1093,8 @@ def _case_tus21(raw: dict[str, Any], case: str) -> CaseResult:
 def _case_wtube(raw: dict[str, Any], case: str) -> CaseResult:
     cfg, _ = _build(raw)
     mech = _Mechanics(cfg)
+    for col in mech.cols:
+        _require_only(case, col, set())
     freqs, phi, x_eq = mech.normal_modes()
     clearance = min(min(b.cylinder_height - b.rest_level, b.rest_level) for c in cfg.columns for b in c.branches)
     checks, panels = [], []
@@ -1082,7 +1140,7 @@ _CASES: list[CaseSpec] = [
              "T = Tw + (T0-Tw) exp(-G t/(m cv)), p = m r T/V (closed form)", "0.1 %", _case_tus11a),
     CaseSpec("TUS11b", "tus11b_tank_heating_discharge.yaml", "heating drives a discharge flow",
              "tank mass + energy ODE with the sharp Saint-Venant-Wantzel law (scipy Radau)",
-             "0.5 % (time of the peak: 2 %)", _case_tus11b),
+             "0.5 %", _case_tus11b),
     CaseSpec("TUS12a", "tus12a_blowdown_adiabatic.yaml", "adiabatic blowdown, choked then subsonic",
              "p/p0 = (1 + (gamma-1)/2 K t)^(-2gamma/(gamma-1)) while choked; tank ODE (scipy) after", "0.5 %",
              _case_tus12),
@@ -1110,6 +1168,12 @@ def list_cases() -> list[str]:
     return [spec.name for spec in _CASES]
 
 
+def describe_cases() -> list[dict[str, str]]:
+    """Name, engine file, physics checked, reference and tolerance of every case (the docs table)."""
+    return [{"case": s.name, "file": f"models/tus/{s.file}", "physics": s.physics, "reference": s.reference,
+             "tolerance": s.tolerance} for s in _CASES]
+
+
 def case_file(name: str) -> Path:
     return TUS_DIR / _spec(name).file
 
@@ -1126,12 +1190,26 @@ def run_case(name: str, overrides: list[str] | dict[str, Any] | None = None) -> 
     dict).  Model and reference are both computed from the overridden parameters."""
     spec = _spec(name)
     raw = copy.deepcopy(load_raw(TUS_DIR / spec.file))
-    for key, value in _override_items(overrides):
+    for key, value in _override_pairs(overrides):
         apply_override(raw, key, value)
     wall0 = time.perf_counter()
     result = spec.run(raw, spec.name)
     result.runtime_s = time.perf_counter() - wall0
     return result
+
+
+def _override_pairs(overrides: list[str] | dict[str, Any] | None) -> list[tuple[str, Any]]:
+    if overrides is None:
+        return []
+    if isinstance(overrides, dict):
+        return list(overrides.items())
+    pairs = []
+    for text in overrides:
+        key, sep, value = text.partition("=")
+        if not sep:
+            raise ModelError(f"override {text!r}: expected PATH=VALUE, e.g. columns.u.branches.left.diameter='50 mm'")
+        pairs.append((key.strip(), yaml.safe_load(value.strip())))
+    return pairs
 
 
 def _fmt(value: float) -> str:
@@ -1142,7 +1220,8 @@ def format_table(results: list[CaseResult]) -> list[str]:
     rows = [("case", "quantity", "model", "reference", "rel. error", "tolerance", "result")]
     for res in results:
         if res.error:
-            rows.append((res.name, f"ERROR: {res.error}", "", "", "", "", "FAIL"))
+            text = res.error.replace("[", "(").replace("]", ")").replace("\n", " ")  # no rich markup
+            rows.append((res.name, f"ERROR: {text}", "", "", "", "", "FAIL"))
         for chk in res.checks:
             rows.append((chk.case, chk.quantity, _fmt(chk.model), _fmt(chk.reference), f"{chk.rel_error:.2e}",
                          f"{chk.tolerance:.1e}", "pass" if chk.passed else "FAIL"))
@@ -1195,7 +1274,7 @@ def run_suite(cases: list[str] | None = None, json_path: str | None = None, plot
         t0 = time.perf_counter()
         try:
             res = run_case(name)
-        except Exception as exc:  # a case that cannot run is a failed case, the suite goes on
+        except Exception as exc:  # noqa: BLE001 - a case that cannot run is a failed case, the suite goes on
             res = CaseResult(name, [], [], error=f"{type(exc).__name__}: {exc}")
         res.runtime_s = time.perf_counter() - t0
         results.append(res)
