@@ -949,6 +949,7 @@ def _case_tus12c(raw: dict[str, Any], case: str) -> CaseResult:
         raise ValueError(f"{case}: one column expected")
     column = cfg.columns[0]
     col = _column_props(cfg, column)
+    _require_only(case, col, {"viscous friction", "turbulent friction", "generator"})  # no dead band
     heads = [c for c in cfg.chambers if c.branches]
     tanks = [c for c in cfg.chambers if not c.branches]
     if len(heads) != 1 or len(tanks) != 1 or len(cfg.valves) != 1 or len(heads[0].branches) != 1 \
