@@ -88,7 +88,7 @@ class CollocationProblem:
     def __init__(self, engine: Engine, schedule: CycleSchedule, n_intervals: int = 120, degree: int = 3,
                  scheme: str = "radau", free_params: dict[str, tuple[float, float]] | None = None,
                  objective: str | None = None, min_intervals_per_phase: int = 2, grading: float = 2.0,
-                 ipopt_options: dict[str, Any] | None = None, verbose: bool = False) -> None:
+                 ipopt_options: dict[str, Any] | None = None, verbose: bool = False, symbolic: str = "MX") -> None:
         self.engine = engine
         self.schedule = schedule
         self.degree = degree
@@ -107,13 +107,14 @@ class CollocationProblem:
         phase_of = np.repeat(np.arange(M), counts)
         self.phase_of = phase_of
 
-        X = ca.MX.sym("X", nx, K + 1)
-        XC = ca.MX.sym("XC", nx, K * degree)
-        theta = ca.MX.sym("theta", M)
-        P = ca.MX.sym("P", npar)
+        sym = ca.SX if symbolic == "SX" else ca.MX
+        X = sym.sym("X", nx, K + 1)
+        XC = sym.sym("XC", nx, K * degree)
+        theta = sym.sym("theta", M)
+        P = sym.sym("P", npar)
         self.free = dict(free_params or {})
         free_idx = [engine.param_index(path) for path in self.free]
-        Z = ca.MX.sym("Z", len(free_idx))
+        Z = sym.sym("Z", len(free_idx))
         self.free_idx = free_idx
         self.free_scale = np.array([max(abs(engine.p_values[i]), 1e-12) for i in free_idx])
         entries = [P[i] for i in range(npar)]
@@ -171,7 +172,7 @@ class CollocationProblem:
         self.n_w, self.n_g = w.numel(), g.numel()
         rate_names = [s.name for s in engine.rate_signals]
         if objective is None:
-            f = ca.MX(0.0)
+            f = sym(0.0)
         elif objective == "net_power":
             net = q_cycle[rate_names.index("pneumatic_work")] + q_cycle[rate_names.index("generator_work")]
             f = -net / period  # maximise the cycle-mean net power (W)
@@ -182,7 +183,9 @@ class CollocationProblem:
                 "ipopt.tol": 1e-10, "ipopt.constr_viol_tol": 1e-10, "ipopt.max_iter": 300,
                 "ipopt.mu_strategy": "adaptive"}
         if objective is None:
-            opts["ipopt.hessian_approximation"] = "exact"
+            # square root-finding problem: the primal Newton step is fixed by the constraint Jacobian,
+            # so the Lagrangian Hessian is not needed (and not generated, which keeps the build fast)
+            opts["ipopt.hessian_approximation"] = "limited-memory"
         opts.update(ipopt_options or {})
         self.solver = ca.nlpsol("pss", "ipopt", {"x": w, "g": g, "f": f, "p": P}, opts)
         self._unpack = ca.Function("unpack", [w], [X, XC, theta, Z])

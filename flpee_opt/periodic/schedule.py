@@ -94,7 +94,7 @@ def schedule_from_simulation(result: SimulationResult) -> tuple[CycleSchedule, n
     if not kept[-1].section:
         raise ScheduleError("the last boundary of the cycle is not the Poincare section")
     for b in kept:
-        if np.any(b.u_after[nv + nc:] > 0.5):
+        if np.any(b.u_after[nv + nc:nv + 2 * nc] > 0.5):
             raise ScheduleError("a column sticks during the cycle (dry friction): periodic solve not supported")
     times = np.array([b.time for b in kept])
     modes = [kept[j - 1].u_after.copy() for j in range(1, len(kept))]

@@ -1,0 +1,296 @@
+"""Periodic steady state of an engine: initialisation, collocation, shooting cross-check, stability, sweeps.
+
+``periodic_steady_state(engine)``:
+
+1. **Warm-up** by the time-stepping simulator (same model, same events) for a few cycles, accelerated by
+   reduced-rank extrapolation (RRE) of the states at the Poincare section: the slow modes (buffer tank)
+   that would take hundreds of cycles to settle are extrapolated, then a few more cycles are simulated
+   from the extrapolated state, and so on.  If the engine dies during the warm-up the verdict is
+   "no self-sustained cycle", with the evidence (stroke, time) in the message: a resting solution is
+   never returned as a cycle.
+2. **Schedule** of the last simulated cycle (phases, modes, the events that end them).
+3. **Collocation** on the event-aligned multi-phase mesh (``collocation.CollocationProblem``), warm-started
+   with the exact trajectory integrated through the schedule.
+4. **Consistency** of the solution with its schedule (check-valve lifts inside their regimes, the sliding
+   direction of each column, no acting level crossing inside a phase); if violated, the schedule is
+   re-derived by simulating one cycle from the solution and the solve repeated.
+5. **Shooting** (``shooting.CycleShooting``): Newton on the cycle map with exact sensitivities from the
+   collocation solution (a second method), and the Floquet multipliers of the cycle.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..model import Engine
+from ..simulate import Event, SimulationResult, Simulator
+from ..summary import cycle_summary
+from .collocation import CollocationProblem, CollocationSolution
+from .schedule import CycleSchedule, ScheduleError, schedule_from_simulation
+from .shooting import CycleShooting, ShootingSolution
+
+
+class PeriodicSolveError(RuntimeError):
+    """The periodic solve failed; the message carries the solver status and a hint."""
+
+
+@dataclass
+class PSSOptions:
+    n_intervals: int = 120
+    degree: int = 3
+    scheme: str = "radau"
+    grading: float = 2.0
+    warmup_cycles: int = 5
+    rre_rounds: int = 4
+    rre_tolerance: float = 1e-7
+    floquet: bool = True
+    shooting_check: bool = True
+    min_stroke: float = 1e-3
+    verbose: bool = False
+    max_schedule_updates: int = 3
+
+
+@dataclass
+class PSSResult:
+    verdict: str  # 'cycle', 'no_cycle', 'failed'
+    message: str
+    engine: Engine
+    p: np.ndarray
+    schedule: CycleSchedule | None = None
+    collocation: CollocationSolution | None = None
+    shooting: ShootingSolution | None = None
+    cycle: SimulationResult | None = None  # the collocation cycle in the simulator's result form
+    warmup: SimulationResult | None = None
+    timings: dict[str, float] = field(default_factory=dict)
+    warmup_cycles: int = 0
+
+    @property
+    def converged(self) -> bool:
+        return self.verdict == "cycle"
+
+    @property
+    def stable(self) -> bool | None:
+        if self.shooting is None or not self.shooting.multipliers.size:
+            return None
+        return self.shooting.stable
+
+    def summary(self) -> dict[str, Any]:
+        """Summary with the keys of ``flpee simulate`` plus ``solver`` and ``stability``."""
+        if self.cycle is not None:
+            out = cycle_summary(self.cycle)
+        else:
+            out = {"model": self.engine.config.name, "period_s": None, "frequency_hz": None, "net_power_w": None,
+                   "heat_input_w": None, "efficiency": None, "columns": {}, "chambers": {}}
+        out["status"] = self.verdict
+        out["message"] = self.message
+        out["converged"] = self.converged
+        out["cycles"] = self.warmup_cycles
+        out["wall_time_s"] = float(sum(self.timings.values()))
+        col = self.collocation
+        out["solver"] = {
+            "method": "direct collocation, event-aligned multi-phase mesh, IPOPT",
+            "status": col.status if col else None,
+            "iterations": col.iterations if col else None,
+            "wall_time_s": col.wall_time_s if col else None,
+            "mesh": col.mesh if col else None,
+            "sharpness": float(self.engine.param_value("smoothing.sharpness", self.p)),
+            "max_collocation_defect": col.max_defect if col else None,
+            "phases": self.schedule.describe(self.engine) if self.schedule else None,
+            "timings_s": dict(self.timings),
+            "warmup_cycles": self.warmup_cycles,
+        }
+        sh = self.shooting
+        if sh is not None:
+            out["solver"]["shooting"] = {"message": sh.message, "iterations": sh.iterations,
+                                         "period_s": sh.period, "residual": sh.residual,
+                                         "period_difference": (sh.period - col.period) / col.period if col else None,
+                                         "max_state_difference": float(np.max(np.abs(sh.x0 - col.x0))) if col else None}
+            mult = sh.multipliers
+            out["stability"] = {
+                "floquet_multipliers_abs": np.abs(mult).tolist(),
+                "floquet_multipliers_real": mult.real.tolist(),
+                "floquet_multipliers_imag": mult.imag.tolist(),
+                "spectral_radius": sh.spectral_radius if mult.size else None,
+                "stable": sh.stable if mult.size else None,
+            }
+            if mult.size and not sh.stable:
+                out["stability"]["warning"] = ("UNSTABLE cycle: a free-piston engine cannot run on it "
+                                               f"(largest |multiplier| {sh.spectral_radius:.4f} >= 1)")
+        return out
+
+
+def rre_extrapolate(states: list[np.ndarray]) -> np.ndarray:
+    """Reduced-rank extrapolation of a fixed point from iterates x_0..x_k of a contracting map:
+    x* = sum g_i x_i with sum g_i = 1 minimising |sum g_i (x_{i+1} - x_i)|."""
+    X = np.asarray(states)
+    U = np.diff(X, axis=0)
+    A = U @ U.T
+    m = len(U)
+    try:
+        g = np.linalg.solve(A + 1e-13 * np.trace(A) * np.eye(m), np.ones(m))
+    except np.linalg.LinAlgError:
+        return X[-1]
+    g = g / g.sum()
+    return g @ X[:-1]
+
+
+def _stroke(result: SimulationResult) -> float | None:
+    summary_columns = cycle_summary(result).get("columns", {})
+    strokes = [c["stroke_m"] for c in summary_columns.values()]
+    return min(strokes) if strokes else None
+
+
+def warm_up(sim: Simulator, options: PSSOptions, x0: np.ndarray | None = None, u0: np.ndarray | None = None,
+            ) -> tuple[SimulationResult | None, str, int]:
+    """Simulate to near-periodic operation with RRE acceleration; returns (last run, message, cycles)."""
+    m = options.warmup_cycles
+    run = sim.run(until_periodic=True, max_cycles=m + 1, min_cycles=2, keep_cycles=1, x0=x0, u0=u0)
+    cycles = run.cycles
+    if run.status in ("no_cycle", "stopped"):
+        return None, run.message, cycles
+    if run.status == "periodic" or len(run.sections) < 3:
+        return run, run.message, cycles
+    history = [s[1] for s in run.sections]
+    for _ in range(options.rre_rounds):
+        guess = rre_extrapolate(history[-(m + 2):])
+        nxt = sim.run(until_periodic=True, max_cycles=m + 1, min_cycles=2, keep_cycles=1, x0=guess,
+                      u0=run.u_final)
+        cycles += nxt.cycles
+        if nxt.status in ("no_cycle", "stopped"):
+            # the extrapolation may have overshot: fall back on plain simulation from the last state
+            nxt = sim.run(until_periodic=True, max_cycles=m + 1, min_cycles=2, keep_cycles=1, x0=run.x_final,
+                          u0=run.u_final)
+            cycles += nxt.cycles
+            if nxt.status in ("no_cycle", "stopped"):
+                return None, nxt.message, cycles
+        run = nxt
+        history = [s[1] for s in run.sections]
+        jump = float(np.max(np.abs(history[1] - history[0]))) if len(history) > 1 else math.inf
+        if jump < options.rre_tolerance or run.status == "periodic":
+            break
+    return run, f"warm-up of {cycles} cycles", cycles
+
+
+def collocation_cycle(engine: Engine, schedule: CycleSchedule, sol: CollocationSolution) -> SimulationResult:
+    """The collocation cycle in the form of a simulation result (for the summary, CSV and plots)."""
+    nv, nc = len(engine.controlled_valves), len(engine.config.columns)
+    events: list[Event] = []
+    tb = np.concatenate([[0.0], np.cumsum(sol.durations)])
+    K_ends = []
+    for j, end in enumerate(schedule.ends):
+        t_end = tb[j + 1]
+        k = int(np.argmin(np.abs(sol.t - t_end)))
+        K_ends.append(k)
+        if end.kind == "root" and engine.root_info[end.root].kind == "velocity":
+            c = engine.root_info[end.root].column
+            b1, b2 = (b.name for b in engine.config.columns[c].branches)
+            rising = schedule.modes[j][nv + c] > 0
+            events.append(Event(t_end, "top" if rising else "bottom", b1, sol.x[k]))
+            events.append(Event(t_end, "bottom" if rising else "top", b2, sol.x[k]))
+    return SimulationResult(
+        engine=engine, p=sol.p, t=sol.t, x=sol.x, u=sol.u, q=sol.q, events=events,
+        sections=[(0.0, sol.x[0], sol.q[0]), (sol.period, sol.x[-1], sol.q[-1])],
+        status="periodic" if sol.success else "failed", message=f"collocation: {sol.status}",
+        wall_time_s=sol.wall_time_s, n_steps=0, x_final=sol.x[-1].copy(), u_final=sol.u[-1].copy(),
+        q_final=sol.q[-1].copy(), t_final=sol.period, x_initial=sol.x[0].copy())
+
+
+def check_consistency(engine: Engine, schedule: CycleSchedule, sol: CollocationSolution, tol: float = 1e-6) -> list[str]:
+    """Violations of the schedule's assumptions by a solution (empty when consistent)."""
+    nv, nc = len(engine.controlled_valves), len(engine.config.columns)
+    problems: list[str] = []
+    g = np.asarray(engine.roots.map(len(sol.t))(sol.x.T, sol.u.T, sol.p)).T
+    for i, info in enumerate(engine.root_info):
+        if info.kind == "check":
+            regime = sol.u[:, nv + 2 * nc + info.valve]
+            lift = g[:, i] if info.threshold == 0 else g[:, i] + 1.0
+            if info.threshold == 0:
+                bad = ((regime == 0) & (lift > tol)) | ((regime >= 1) & (lift < -tol))
+            else:
+                bad = ((regime <= 1) & (lift > 1 + tol)) | ((regime == 2) & (lift < 1 - tol))
+            if np.any(bad):
+                problems.append(f"check valve {info.valve}: lift leaves its regime at t = {sol.t[bad][0]:.5g} s")
+        elif info.kind == "velocity":
+            direction = sol.u[:, nv + info.column]
+            v = g[:, i]
+            bad = direction * v < -1e-6
+            if np.any(bad):
+                problems.append(f"column {info.column}: velocity against its sliding direction at t = "
+                                f"{sol.t[bad][0]:.5g} s")
+    return problems
+
+
+def periodic_steady_state(engine: Engine, p: np.ndarray | None = None, options: PSSOptions | None = None,
+                          x_start: np.ndarray | None = None, u_start: np.ndarray | None = None) -> PSSResult:
+    """Find the periodic cycle of ``engine`` (see module docstring)."""
+    options = options or PSSOptions()
+    p = engine.p_values.copy() if p is None else np.asarray(p, dtype=float)
+    timings: dict[str, float] = {}
+    sim = Simulator(engine, p)
+    t0 = time.perf_counter()
+    run, message, cycles = warm_up(sim, options, x_start, u_start)
+    timings["warmup_s"] = time.perf_counter() - t0
+    if run is None:
+        return PSSResult("no_cycle", f"no self-sustained cycle: {message}", engine, p, timings=timings,
+                         warmup_cycles=cycles)
+    stroke = _stroke(run)
+    if stroke is not None and stroke < options.min_stroke:
+        return PSSResult("no_cycle", f"no self-sustained cycle: stroke {stroke:.3g} m after {cycles} cycles",
+                         engine, p, timings=timings, warmup=run, warmup_cycles=cycles)
+    result = None
+    for _attempt in range(options.max_schedule_updates):
+        try:
+            schedule, xa, _ = schedule_from_simulation(run)
+        except ScheduleError as exc:
+            return PSSResult("failed", f"cannot derive the cycle's schedule: {exc}", engine, p, timings=timings,
+                             warmup=run, warmup_cycles=cycles)
+        t0 = time.perf_counter()
+        problem = CollocationProblem(engine, schedule, n_intervals=options.n_intervals, degree=options.degree,
+                                     scheme=options.scheme, grading=options.grading, verbose=options.verbose)
+        timings["build_s"] = timings.get("build_s", 0.0) + time.perf_counter() - t0
+        t0 = time.perf_counter()
+        w0 = problem.guess_by_integration(sim, xa, schedule.durations, p)
+        timings["guess_s"] = timings.get("guess_s", 0.0) + time.perf_counter() - t0
+        sol = problem.solve(p, w0)
+        timings["solve_s"] = timings.get("solve_s", 0.0) + sol.wall_time_s
+        result = PSSResult("cycle" if sol.success else "failed", "", engine, p, schedule=schedule, collocation=sol,
+                           warmup=run, timings=timings, warmup_cycles=cycles)
+        if not sol.success:
+            result.message = (f"collocation failed: IPOPT status {sol.status} after {sol.iterations} iterations, "
+                              f"max defect {sol.max_defect:.2e} (hint: increase --intervals, or simulate longer "
+                              "before solving with a larger warmup_cycles)")
+            return result
+        problems = check_consistency(engine, schedule, sol)
+        if not problems:
+            break
+        # the solution left its schedule: re-derive it from one simulated cycle from the solution
+        run = sim.run(until_periodic=True, max_cycles=2, min_cycles=1, keep_cycles=1, x0=sol.x0, u0=sol.u[0])
+        result.message = "; ".join(problems)
+    else:
+        result.verdict = "failed"
+        result.message = f"the cycle keeps leaving its schedule: {result.message}"
+        return result
+    result.cycle = collocation_cycle(engine, schedule, sol)
+    stroke = _stroke(result.cycle)
+    if stroke is not None and stroke < options.min_stroke:
+        result.verdict = "no_cycle"
+        result.message = f"no self-sustained cycle: the periodic solution has a stroke of {stroke:.3g} m"
+        return result
+    if options.floquet or options.shooting_check:
+        t0 = time.perf_counter()
+        shooting = CycleShooting(engine, schedule)
+        result.shooting = shooting.solve(sol.x0, sol.durations, p, tol=1e-8, max_iter=3 if options.shooting_check else 0)
+        if not result.shooting.success and options.floquet:
+            z = np.concatenate([sol.x0, sol.durations / shooting.T_ref])
+            result.shooting.monodromy, result.shooting.multipliers = shooting.floquet(z, p)
+        timings["shooting_s"] = time.perf_counter() - t0
+    result.message = (f"periodic cycle: {sol.period * 1e3:.4g} ms, IPOPT {sol.status} in {sol.iterations} "
+                      f"iterations, max defect {sol.max_defect:.1e}")
+    if result.stable is False:
+        result.message += " -- UNSTABLE (largest Floquet multiplier outside the unit circle)"
+    return result
