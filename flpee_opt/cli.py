@@ -187,6 +187,89 @@ def _print_summary(summary: dict, out_dir: Path) -> None:
 
 
 @app.command()
+def pss(
+    model: Path,
+    out: Annotated[Optional[Path], typer.Option(help="Result folder (default results/<model name>_pss)")] = None,
+    set_: SetOption = None,
+    params: ParamsOption = None,
+    sweep: Annotated[Optional[str], typer.Option(help="Continuation PATH=START:STOP:N, e.g. "
+                                                 "chambers.heater.wall.temperature='200 degC:300 degC:6'")] = None,
+    intervals: Annotated[int, typer.Option(help="Collocation intervals per cycle")] = 120,
+    degree: Annotated[int, typer.Option(help="Collocation degree")] = 3,
+    scheme: Annotated[str, typer.Option(help="radau or legendre")] = "radau",
+    floquet: Annotated[bool, typer.Option(help="Floquet multipliers by shooting")] = True,
+    plots: Annotated[bool, typer.Option(help="Write PNG plots")] = True,
+    verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Show IPOPT's iterations")] = False,
+) -> None:
+    """Periodic steady state of MODEL by direct collocation (free period, periodicity, stability)."""
+    from .periodic.pss import PSSOptions, periodic_steady_state
+    from .results import prepare_dir, write_common, write_json
+
+    if scheme not in ("radau", "legendre"):
+        err_console.print(f"[red]error:[/red] --scheme {scheme!r}: allowed values are 'radau' and 'legendre'")
+        raise typer.Exit(2)
+    config, engine = _load(model, set_, params)
+    out_dir = prepare_dir(out or Path("results") / f"{config.name}_pss")
+    options = PSSOptions(n_intervals=intervals, degree=degree, scheme=scheme, floquet=floquet,
+                         shooting_check=floquet, verbose=verbose)
+    if sweep:
+        _pss_sweep(engine, sweep, options, out_dir, plots)
+        return
+    with console.status("solving for the periodic cycle ..."):
+        result = periodic_steady_state(engine, options=options)
+    summary = result.summary()
+    write_common(out_dir, engine, result.p, {"mode": "pss"})
+    write_json(out_dir / "summary.json", summary)
+    if result.cycle is not None:
+        result.cycle.frame().to_csv(out_dir / "cycle.csv", index=False, float_format="%.9g")
+        if plots:
+            from .plots import plot_pv_loops, plot_timeseries
+
+            y = result.cycle.output_array()
+            plot_timeseries(engine, result.cycle.t, y, out_dir / "cycle.png", title=f"{config.name}: periodic cycle")
+            works = {k: v.get("indicated_work_j") for k, v in summary["chambers"].items() if "indicated_work_j" in v}
+            plot_pv_loops(engine, y, out_dir / "pv_loops.png", works)
+        _print_summary(summary, out_dir)
+        stab = summary.get("stability")
+        if stab and stab.get("spectral_radius") is not None:
+            console.print(f"Floquet: largest |multiplier| {stab['spectral_radius']:.4f} -> "
+                          f"{'stable' if stab['stable'] else '[red]UNSTABLE[/red]'}")
+    if not result.converged:
+        err_console.print(f"[red]{result.verdict}:[/red] {result.message}")
+        raise typer.Exit(1)
+
+
+def _pss_sweep(engine, text: str, options, out_dir: Path, plots: bool) -> None:
+    import pandas as pd
+
+    from .periodic.sweep import SweepSpec, pss_sweep, transitions
+    from .results import write_common, write_json
+
+    try:
+        spec = SweepSpec.parse(engine, text)
+    except ValueError as exc:
+        err_console.print(f"[red]error:[/red] {exc}")
+        raise typer.Exit(2) from None
+
+    def progress(k, value, result):
+        console.print(f"  {spec.path} = {value:.6g}: {result.verdict}, {result.message}")
+
+    rows, _ = pss_sweep(engine, spec, options, progress=progress)
+    frame = pd.DataFrame(rows)
+    frame.to_csv(out_dir / "sweep.csv", index=False, float_format="%.9g")
+    notes = transitions(rows, spec.path)
+    write_common(out_dir, engine, engine.p_values, {"mode": "pss_sweep", "sweep": text})
+    write_json(out_dir / "sweep.json", {"path": spec.path, "rows": rows, "transitions": notes})
+    if plots:
+        from .plots import plot_sweep
+
+        plot_sweep(frame, spec.path, out_dir / "sweep.png")
+    for note in notes:
+        console.print(f"[yellow]{note}[/yellow]")
+    console.print(f"results in {out_dir}/")
+
+
+@app.command()
 def verify(
     case: Annotated[Optional[list[str]], typer.Option("--case", help="Run only these cases")] = None,
     json_path: Annotated[Optional[Path], typer.Option("--json", help="Write results as JSON")] = None,

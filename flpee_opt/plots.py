@@ -82,3 +82,27 @@ def plot_convergence(estimates: list[float], path: Path, tolerance: float | None
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def plot_sweep(frame, path: str, out: Path) -> None:
+    """Period, net power and largest Floquet multiplier along a parameter sweep."""
+    fig, axes = plt.subplots(3, 1, figsize=(7, 7.5), sharex=True)
+    x = frame[path]
+    ok = frame["verdict"] == "cycle"
+    axes[0].plot(x[ok], 1e3 * frame["period_s"][ok], "o-")
+    axes[0].set_ylabel("period (ms)")
+    axes[1].plot(x[ok], frame["net_power_w"][ok], "o-")
+    axes[1].set_ylabel("net power (W)")
+    if "spectral_radius" in frame:
+        axes[2].plot(x[ok], frame["spectral_radius"][ok], "o-")
+        axes[2].axhline(1.0, color="r", ls="--", lw=0.8)
+    axes[2].set_ylabel("max |Floquet multiplier|")
+    for xv in x[~ok]:
+        for ax in axes:
+            ax.axvline(xv, color="0.7", ls=":", lw=1)
+    axes[-1].set_xlabel(path)
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)

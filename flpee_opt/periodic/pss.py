@@ -68,6 +68,7 @@ class PSSResult:
     warmup: SimulationResult | None = None
     timings: dict[str, float] = field(default_factory=dict)
     warmup_cycles: int = 0
+    problem: CollocationProblem | None = None
 
     @property
     def converged(self) -> bool:
@@ -242,6 +243,12 @@ def periodic_steady_state(engine: Engine, p: np.ndarray | None = None, options: 
     if stroke is not None and stroke < options.min_stroke:
         return PSSResult("no_cycle", f"no self-sustained cycle: stroke {stroke:.3g} m after {cycles} cycles",
                          engine, p, timings=timings, warmup=run, warmup_cycles=cycles)
+    return solve_from_run(engine, p, sim, run, options, timings, cycles)
+
+
+def solve_from_run(engine: Engine, p: np.ndarray, sim: Simulator, run: SimulationResult, options: PSSOptions,
+                   timings: dict[str, float], cycles: int) -> PSSResult:
+    """Steps 2-5 of the module docstring, from a near-periodic simulation ``run``."""
     result = None
     for _attempt in range(options.max_schedule_updates):
         try:
@@ -259,11 +266,11 @@ def periodic_steady_state(engine: Engine, p: np.ndarray | None = None, options: 
         sol = problem.solve(p, w0)
         timings["solve_s"] = timings.get("solve_s", 0.0) + sol.wall_time_s
         result = PSSResult("cycle" if sol.success else "failed", "", engine, p, schedule=schedule, collocation=sol,
-                           warmup=run, timings=timings, warmup_cycles=cycles)
+                           warmup=run, timings=timings, warmup_cycles=cycles, problem=problem)
         if not sol.success:
             result.message = (f"collocation failed: IPOPT status {sol.status} after {sol.iterations} iterations, "
-                              f"max defect {sol.max_defect:.2e} (hint: increase --intervals, or simulate longer "
-                              "before solving with a larger warmup_cycles)")
+                              f"max defect {sol.max_defect:.2e} (hint: increase the number of intervals, or "
+                              "simulate longer before solving with a larger warmup_cycles)")
             return result
         problems = check_consistency(engine, schedule, sol)
         if not problems:
@@ -275,6 +282,13 @@ def periodic_steady_state(engine: Engine, p: np.ndarray | None = None, options: 
         result.verdict = "failed"
         result.message = f"the cycle keeps leaving its schedule: {result.message}"
         return result
+    return finish(result, options)
+
+
+def finish(result: PSSResult, options: PSSOptions) -> PSSResult:
+    """Stroke guard, shooting cross-check and Floquet multipliers of a collocation solution."""
+    engine, p, schedule, sol = result.engine, result.p, result.schedule, result.collocation
+    timings = result.timings
     result.cycle = collocation_cycle(engine, schedule, sol)
     stroke = _stroke(result.cycle)
     if stroke is not None and stroke < options.min_stroke:
@@ -284,13 +298,33 @@ def periodic_steady_state(engine: Engine, p: np.ndarray | None = None, options: 
     if options.floquet or options.shooting_check:
         t0 = time.perf_counter()
         shooting = CycleShooting(engine, schedule)
-        result.shooting = shooting.solve(sol.x0, sol.durations, p, tol=1e-8, max_iter=3 if options.shooting_check else 0)
+        result.shooting = shooting.solve(sol.x0, sol.durations, p, tol=1e-8,
+                                         max_iter=3 if options.shooting_check else 0)
         if not result.shooting.success and options.floquet:
             z = np.concatenate([sol.x0, sol.durations / shooting.T_ref])
             result.shooting.monodromy, result.shooting.multipliers = shooting.floquet(z, p)
         timings["shooting_s"] = time.perf_counter() - t0
+    result.verdict = "cycle"
     result.message = (f"periodic cycle: {sol.period * 1e3:.4g} ms, IPOPT {sol.status} in {sol.iterations} "
                       f"iterations, max defect {sol.max_defect:.1e}")
     if result.stable is False:
         result.message += " -- UNSTABLE (largest Floquet multiplier outside the unit circle)"
     return result
+
+
+def resolve(previous: PSSResult, p: np.ndarray, options: PSSOptions) -> PSSResult | None:
+    """Warm start at new parameter values with the previous schedule, mesh and solution (continuation).
+
+    Returns None when the previous solution cannot be continued (no solution, solve failed, or the new
+    solution leaves the schedule): the caller then runs the full pipeline.
+    """
+    if previous.problem is None or previous.collocation is None or not previous.converged:
+        return None
+    t0 = time.perf_counter()
+    sol = previous.problem.solve(p, previous.collocation.w, previous.collocation.lam_g)
+    timings = {"solve_s": time.perf_counter() - t0}
+    if not sol.success or check_consistency(previous.engine, previous.schedule, sol):
+        return None
+    result = PSSResult("cycle", "", previous.engine, p, schedule=previous.schedule, collocation=sol,
+                       timings=timings, problem=previous.problem)
+    return finish(result, options)
