@@ -98,7 +98,10 @@ class CollocationProblem:
         M = schedule.n_phases
         self.T_ref = schedule.period
         share = schedule.durations / schedule.period
-        counts = np.maximum(min_intervals_per_phase, np.round(share * n_intervals)).astype(int)
+        # half of the intervals in proportion to the phase durations, half shared equally: every phase
+        # starts with a fast transient (a valve just switched) that needs resolution however short it is
+        counts = np.maximum(min_intervals_per_phase,
+                            np.round(0.5 * n_intervals * share + 0.5 * n_intervals / M)).astype(int)
         self.counts = counts
         K = int(counts.sum())
         self.K = K

@@ -53,6 +53,7 @@ class PSSOptions:
     min_stroke: float = 1e-3
     verbose: bool = False
     max_schedule_updates: int = 3
+    fallback_cycles: int = 600  # time-stepping cycles to decide the verdict when collocation fails
 
 
 @dataclass
@@ -243,7 +244,21 @@ def periodic_steady_state(engine: Engine, p: np.ndarray | None = None, options: 
     if stroke is not None and stroke < options.min_stroke:
         return PSSResult("no_cycle", f"no self-sustained cycle: stroke {stroke:.3g} m after {cycles} cycles",
                          engine, p, timings=timings, warmup=run, warmup_cycles=cycles)
-    return solve_from_run(engine, p, sim, run, options, timings, cycles)
+    result = solve_from_run(engine, p, sim, run, options, timings, cycles)
+    if result.verdict == "failed" and options.fallback_cycles > 0:
+        # let the time-stepper decide: run on from the last simulated state until periodic or dead
+        t0 = time.perf_counter()
+        longer = sim.run(until_periodic=True, max_cycles=options.fallback_cycles, keep_cycles=1, x0=run.x_final,
+                         u0=run.u_final)
+        timings["fallback_s"] = time.perf_counter() - t0
+        cycles += longer.cycles
+        if longer.status in ("no_cycle", "stopped"):
+            return PSSResult("no_cycle", f"no self-sustained cycle: {longer.message} (collocation had failed: "
+                             f"{result.message})", engine, p, timings=timings, warmup=longer, warmup_cycles=cycles)
+        if longer.status == "periodic":
+            result = solve_from_run(engine, p, sim, longer, options, timings, cycles)
+            result.message += f" (after a fallback of {longer.cycles} time-stepping cycles)"
+    return result
 
 
 def solve_from_run(engine: Engine, p: np.ndarray, sim: Simulator, run: SimulationResult, options: PSSOptions,

@@ -1,0 +1,129 @@
+"""Periodic steady state by collocation, against independent references.
+
+* the converged time-stepping cycle of the same engine (a second method): period, strokes, end-stroke
+  positions and net power within 0.2 %;
+* Newton shooting with exact integrator sensitivities at tight tolerance (a second method): the
+  collocation error falls at the order of the Radau scheme as the event-aligned mesh is refined;
+* the decay of a small perturbation simulated by time-stepping: its rate equals the largest Floquet
+  multiplier of the cycle;
+* an engine without heat input: the verdict is "no self-sustained cycle", never the resting solution.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flpee_opt.config import load_model
+from flpee_opt.model import build_engine
+from flpee_opt.periodic.collocation import CollocationProblem
+from flpee_opt.periodic.pss import PSSOptions, periodic_steady_state
+from flpee_opt.periodic.shooting import CycleShooting
+from flpee_opt.periodic.sweep import SweepSpec, pss_sweep
+from flpee_opt.simulate import Simulator
+from flpee_opt.summary import cycle_summary
+
+MODELS = Path(__file__).resolve().parents[1] / "models"
+
+
+@pytest.fixture(scope="module", params=["u_engine", "w_engine"])
+def engine_cycles(request):
+    engine = build_engine(load_model(MODELS / f"{request.param}.yaml"))
+    stepping = Simulator(engine).run(until_periodic=True, tolerance=1e-7)
+    pss = periodic_steady_state(engine)
+    return request.param, engine, stepping, pss
+
+
+def test_collocation_matches_time_stepping(engine_cycles):
+    name, engine, stepping, pss = engine_cycles
+    assert stepping.status == "periodic", stepping.message
+    assert pss.verdict == "cycle", pss.message
+    ref, got = cycle_summary(stepping), pss.summary()
+    rel = 2e-3  # acceptance: 0.2 %
+    assert got["period_s"] == pytest.approx(ref["period_s"], rel=rel)
+    assert got["net_power_w"] == pytest.approx(ref["net_power_w"], rel=rel)
+    for col, values in ref["columns"].items():
+        stroke = values["stroke_m"]
+        assert got["columns"][col]["stroke_m"] == pytest.approx(stroke, rel=rel)
+        # end-stroke positions: 0.2 % of the stroke
+        assert got["columns"][col]["x_top_m"] == pytest.approx(values["x_top_m"], abs=rel * stroke)
+        assert got["columns"][col]["x_bottom_m"] == pytest.approx(values["x_bottom_m"], abs=rel * stroke)
+    for chamber, values in ref["chambers"].items():
+        if "indicated_work_j" in values:
+            assert got["chambers"][chamber]["indicated_work_j"] == pytest.approx(values["indicated_work_j"], rel=5e-3)
+    # the solver reports what it did, and the cycle is a stable one
+    assert got["solver"]["status"] == "Solve_Succeeded"
+    assert got["solver"]["max_collocation_defect"] < 1e-8
+    assert got["stability"]["stable"] is True
+    # the cycle conserves mass exactly (linear invariant of the scheme) and energy to the truncation error
+    assert abs(got["balance"]["mass_residual"]) < 1e-9
+    assert abs(got["balance"]["energy_residual"]) < 1e-5
+
+
+def test_floquet_multiplier_matches_perturbation_decay(engine_cycles):
+    name, engine, _, pss = engine_cycles
+    if name != "u_engine":
+        pytest.skip("one engine suffices for this check")
+    radius = pss.shooting.spectral_radius
+    x_cycle = pss.shooting.x0 if pss.shooting.success else pss.collocation.x0
+    sim = Simulator(engine, rtol=1e-10, atol=1e-12)
+    x_pert = x_cycle.copy()
+    x_pert[engine.state_index("tank.m")] *= 1.01  # a 1 % slug of extra mass in the buffer tank
+    run = sim.run(until_periodic=True, x0=x_pert, u0=pss.collocation.u[0], max_cycles=45, tolerance=1e-14,
+                  keep_cycles=1)
+    dist = np.array([np.max(np.abs(s[1] - x_cycle)) for s in run.sections])
+    k = np.arange(len(dist))
+    sel = (k >= 20) & (k <= 40)  # past the faster modes (next multiplier ~0.84: (0.84/0.95)^20 < 0.1)
+    rate = math.exp(np.polyfit(k[sel], np.log(dist[sel]), 1)[0])
+    assert rate == pytest.approx(radius, rel=1e-2)
+
+
+@pytest.mark.parametrize("sharpness, min_order", [(0.02, 3.0), (1.0, 2.0)])
+def test_mesh_refinement_converges_at_scheme_order(sharpness, min_order):
+    """Radau IIA degree 3 on the event-aligned mesh against exact shooting (CVODES at rtol 1e-12)."""
+    engine = build_engine(load_model(MODELS / "u_engine.yaml", [f"smoothing.sharpness={sharpness}"]))
+    base = periodic_steady_state(engine, options=PSSOptions(floquet=False, shooting_check=False))
+    assert base.converged, base.message
+    exact = CycleShooting(engine, base.schedule, rtol=1e-12, atol=1e-14).solve(
+        base.collocation.x0, base.collocation.durations, engine.p_values, tol=1e-9)
+    assert exact.success, exact.message
+    sim = Simulator(engine)
+    errors = []
+    for n in (40, 80, 160):
+        problem = CollocationProblem(engine, base.schedule, n_intervals=n)
+        sol = problem.solve(engine.p_values, problem.guess_by_integration(sim, exact.x0, exact.durations,
+                                                                          engine.p_values))
+        assert sol.success, sol.status
+        errors.append(np.max(np.abs(sol.x0 - exact.x0)))
+    assert errors[0] > errors[1] > errors[2]
+    order = math.log2(errors[1] / errors[2])
+    assert order >= min_order, f"observed order {order:.2f} (errors {errors})"
+
+
+def test_engine_without_heat_has_no_cycle():
+    engine = build_engine(load_model(MODELS / "u_engine.yaml", ["chambers.heater.wall.temperature=20 degC",
+                                                                 "chambers.heater.initial.temperature=20 degC",
+                                                                 "chambers.expansion.initial.temperature=20 degC",
+                                                                 "chambers.tank.initial.pressure=1.25 bar",
+                                                                 "chambers.heater.initial.pressure=1.25 bar"]))
+    result = periodic_steady_state(engine, options=PSSOptions(floquet=False))
+    assert result.verdict == "no_cycle"
+    assert "no self-sustained cycle" in result.message
+    assert result.collocation is None or result.cycle is None
+
+
+def test_sweep_warm_start_equals_cold_solve():
+    """A continuation point equals an independent cold solve at the same parameter value."""
+    engine = build_engine(load_model(MODELS / "u_engine.yaml"))
+    spec = SweepSpec.parse(engine, "chambers.heater.wall.temperature=245 degC:255 degC:2")
+    assert spec.values == pytest.approx([518.15, 528.15])
+    rows, results = pss_sweep(engine, spec, PSSOptions(floquet=False, shooting_check=False))
+    assert [r["verdict"] for r in rows] == ["cycle", "cycle"]
+    assert rows[1]["warm_start"] is True
+    cold = periodic_steady_state(engine, engine.with_params({spec.path: spec.values[1]}),
+                                 PSSOptions(floquet=False, shooting_check=False))
+    assert results[1].collocation.period == pytest.approx(cold.collocation.period, rel=1e-6)
+    assert rows[1]["net_power_w"] == pytest.approx(cold.summary()["net_power_w"], rel=1e-5)
