@@ -279,7 +279,7 @@ def verify(
     from . import verify as verification
 
     code = verification.run_suite(case or None, str(json_path) if json_path else None,
-                                  str(plots) if plots else None, echo=console.print)
+                                  str(plots) if plots else None, echo=typer.echo)
     raise typer.Exit(code)
 
 
