@@ -69,6 +69,11 @@ def _root_label(engine: Engine, root: int) -> str:
         return f"velocity of column {engine.config.columns[info.column].name} = 0"
     if info.kind == "level":
         return f"level of {info.branch} = {info.level_path}"
+    if info.kind == "check":
+        from ..config import CheckValve
+
+        name = [v.name for v in engine.config.valves if isinstance(v, CheckValve)][info.valve]
+        return f"check valve {name} {'cracks/closes' if info.threshold == 0 else 'fully open/leaves full opening'}"
     return f"{info.kind} root {root}"
 
 
