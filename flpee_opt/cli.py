@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import numpy as np
 import typer
@@ -21,9 +21,9 @@ app = typer.Typer(add_completion=False, no_args_is_help=True,
 console = Console()
 err_console = Console(stderr=True)
 
-SetOption = Annotated[Optional[list[str]], typer.Option("--set", help="Override PATH=VALUE, e.g. "
+SetOption = Annotated[list[str] | None, typer.Option("--set", help="Override PATH=VALUE, e.g. "
                                                         "--set columns.main.friction.dry_force='1 N'")]
-ParamsOption = Annotated[Optional[list[Path]], typer.Option("--params", help="YAML overlay of parameter values "
+ParamsOption = Annotated[list[Path] | None, typer.Option("--params", help="YAML overlay of parameter values "
                                                             "(e.g. calibrated.yaml)")]
 
 
@@ -66,14 +66,14 @@ def check(model: Path, set_: SetOption = None, params: ParamsOption = None) -> N
 @app.command()
 def simulate(
     model: Path,
-    out: Annotated[Optional[Path], typer.Option(help="Result folder (default results/<model name>)")] = None,
-    t_end: Annotated[Optional[float], typer.Option("--t-end", help="Simulated time (s)")] = None,
+    out: Annotated[Path | None, typer.Option(help="Result folder (default results/<model name>)")] = None,
+    t_end: Annotated[float | None, typer.Option("--t-end", help="Simulated time (s)")] = None,
     until_periodic: Annotated[bool, typer.Option("--until-periodic", help="Run to periodic operation")] = False,
     set_: SetOption = None,
     params: ParamsOption = None,
-    output_step: Annotated[Optional[float], typer.Option(help="Output/event-detection step (s)")] = None,
-    tolerance: Annotated[Optional[float], typer.Option(help="Periodicity tolerance (scaled state)")] = None,
-    max_cycles: Annotated[Optional[int], typer.Option(help="Give up after this many cycles")] = None,
+    output_step: Annotated[float | None, typer.Option(help="Output/event-detection step (s)")] = None,
+    tolerance: Annotated[float | None, typer.Option(help="Periodicity tolerance (scaled state)")] = None,
+    max_cycles: Annotated[int | None, typer.Option(help="Give up after this many cycles")] = None,
     plots: Annotated[bool, typer.Option(help="Write PNG plots")] = True,
     quiet: Annotated[bool, typer.Option("--quiet", "-q")] = False,
 ) -> None:
@@ -189,10 +189,10 @@ def _print_summary(summary: dict, out_dir: Path) -> None:
 @app.command()
 def pss(
     model: Path,
-    out: Annotated[Optional[Path], typer.Option(help="Result folder (default results/<model name>_pss)")] = None,
+    out: Annotated[Path | None, typer.Option(help="Result folder (default results/<model name>_pss)")] = None,
     set_: SetOption = None,
     params: ParamsOption = None,
-    sweep: Annotated[Optional[str], typer.Option(help="Continuation PATH=START:STOP:N, e.g. "
+    sweep: Annotated[str | None, typer.Option(help="Continuation PATH=START:STOP:N, e.g. "
                                                  "chambers.heater.wall.temperature='200 degC:300 degC:6'")] = None,
     intervals: Annotated[int, typer.Option(help="Collocation intervals per cycle")] = 120,
     degree: Annotated[int, typer.Option(help="Collocation degree")] = 3,
@@ -271,9 +271,9 @@ def _pss_sweep(engine, text: str, options, out_dir: Path, plots: bool) -> None:
 
 @app.command()
 def verify(
-    case: Annotated[Optional[list[str]], typer.Option("--case", help="Run only these cases")] = None,
-    json_path: Annotated[Optional[Path], typer.Option("--json", help="Write results as JSON")] = None,
-    plots: Annotated[Optional[Path], typer.Option("--plots", help="Folder for one PNG per case")] = None,
+    case: Annotated[list[str] | None, typer.Option("--case", help="Run only these cases")] = None,
+    json_path: Annotated[Path | None, typer.Option("--json", help="Write results as JSON")] = None,
+    plots: Annotated[Path | None, typer.Option("--plots", help="Folder for one PNG per case")] = None,
 ) -> None:
     """Run the verification suite (the paper's unit tests TUS) against independent references."""
     from . import verify as verification

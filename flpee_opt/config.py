@@ -14,7 +14,7 @@ import copy
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any, Literal, Union
+from typing import Annotated, Any, Literal
 
 import yaml
 from pydantic import (
@@ -59,8 +59,8 @@ def Q(dimension: str, **constraints: Any) -> Any:
     return Annotated[float, BeforeValidator(_parser(dimension)), Field(**constraints), Dim(dimension)]
 
 
-Positive = lambda dim: Q(dim, gt=0)  # noqa: E731
-NonNegative = lambda dim: Q(dim, ge=0)  # noqa: E731
+Positive = lambda dim: Q(dim, gt=0)
+NonNegative = lambda dim: Q(dim, ge=0)
 
 
 class Strict(BaseModel):
@@ -116,7 +116,7 @@ class Branch(Strict):
     rest_level: Positive("length")
 
     @model_validator(mode="after")
-    def _fits(self) -> "Branch":
+    def _fits(self) -> Branch:
         if self.rest_level >= self.cylinder_height:
             raise ValueError(
                 f"rest_level {self.rest_level:.4g} m must be below cylinder_height {self.cylinder_height:.4g} m "
@@ -196,7 +196,7 @@ class Column(Strict):
         return value
 
     @model_validator(mode="after")
-    def _initial_levels_inside(self) -> "Column":
+    def _initial_levels_inside(self) -> Column:
         """The initial displacement must leave liquid in both branches and below both cylinder heads."""
         b1, b2 = self.branches
         x0 = self.initial.displacement
@@ -243,7 +243,7 @@ class Chamber(Strict):
     initial: ChamberInitial = ChamberInitial()
 
     @model_validator(mode="after")
-    def _kind(self) -> "Chamber":
+    def _kind(self) -> Chamber:
         if self.branches and self.volume is not None:
             raise ValueError("give either 'branches' (a cylinder chamber) or 'volume' (a fixed volume), not both")
         if not self.branches and self.volume is None:
@@ -272,7 +272,7 @@ class Trigger(Strict):
     delay: NonNegative("time") = 0.0
 
     @model_validator(mode="after")
-    def _consistent(self) -> "Trigger":
+    def _consistent(self) -> Trigger:
         if self.event in ("top", "bottom", "level") and not self.branch:
             raise ValueError(f"trigger on {self.event!r} needs 'branch'")
         if self.event == "level" and self.level is None:
@@ -293,7 +293,7 @@ class ValveBase(Strict):
     model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
 
     @model_validator(mode="after")
-    def _ends(self) -> "ValveBase":
+    def _ends(self) -> ValveBase:
         if self.from_ == self.to:
             raise ValueError(f"valve connects {self.from_!r} to itself")
         return self
@@ -311,7 +311,7 @@ class CheckValve(ValveBase):
     full_open_pressure: Positive("pressure") = 2000.0
 
     @model_validator(mode="after")
-    def _pressures(self) -> "CheckValve":
+    def _pressures(self) -> CheckValve:
         if self.full_open_pressure <= self.cracking_pressure:
             raise ValueError(
                 f"full_open_pressure {self.full_open_pressure:.6g} Pa must exceed cracking_pressure "
@@ -329,7 +329,7 @@ class ControlledValve(ValveBase):
     initially_open: bool = False
 
     @model_validator(mode="after")
-    def _triggers(self) -> "ControlledValve":
+    def _triggers(self) -> ControlledValve:
         if self.open.event == "opened":
             raise ValueError("'open' cannot be triggered by 'opened'")
         return self
@@ -341,7 +341,7 @@ class Orifice(ValveBase):
     kind: Literal["orifice"]
 
 
-Valve = Annotated[Union[CheckValve, ControlledValve, Orifice], Field(discriminator="kind")]
+Valve = Annotated[CheckValve | ControlledValve | Orifice, Field(discriminator="kind")]
 
 
 # --------------------------------------------------------------------------------------------------
@@ -388,7 +388,7 @@ class EngineModel(Strict):
     simulation: Simulation = Simulation()
 
     @model_validator(mode="after")
-    def _cross_references(self) -> "EngineModel":
+    def _cross_references(self) -> EngineModel:
         errors: list[str] = []
         for kind, items in (("column", self.columns), ("chamber", self.chambers), ("valve", self.valves)):
             names = [item.name for item in items]

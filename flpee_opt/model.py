@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from .config import Column, ControlledValve, CheckValve, EngineModel, ParameterInfo, parameter_table
+from .config import CheckValve, Column, ControlledValve, EngineModel, ParameterInfo, parameter_table
 from .physics.column import (
     column_acceleration,
     effective_mass,
@@ -323,7 +323,6 @@ def build_engine(model: EngineModel) -> Engine:
 
     # ---- columns -------------------------------------------------------------------------------
     generator_total, friction_total, ambient_head_work = 0.0, 0.0, 0.0
-    nv = len(controlled)
     for ci, column in enumerate(model.columns):
         prefix = f"columns.{column.name}"
         b1, b2 = column.branches

@@ -7,10 +7,10 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from .model import Engine  # noqa: E402
+from .model import Engine
 
 
 def plot_timeseries(engine: Engine, t: np.ndarray, y: np.ndarray, path: Path, title: str = "") -> None:

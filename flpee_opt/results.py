@@ -70,7 +70,7 @@ def run_metadata(command: list[str] | None = None, extra: dict[str, Any] | None 
         "casadi": casadi.__version__,
         "numpy": np.__version__,
         "scipy": scipy.__version__,
-        "date_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "date_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "machine": platform.machine(),
     }
     meta.update(extra or {})

@@ -29,8 +29,8 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import casadi as ca
 import numpy as np
@@ -81,7 +81,7 @@ class SimulationResult:
     wall_time_s: float
     n_steps: int
     convergence: list[float] = field(default_factory=list)  # estimated distance to the cycle, per section
-    boundaries: list["Boundary"] = field(default_factory=list)  # mode changes and their causes
+    boundaries: list[Boundary] = field(default_factory=list)  # mode changes and their causes
     x_final: np.ndarray | None = None
     u_final: np.ndarray | None = None
     q_final: np.ndarray | None = None
@@ -574,7 +574,7 @@ class Simulator:
         """Stroke (m) of the Poincare branch over its last cycle, from its top and bottom events."""
         if self._section_branch is None:
             return None
-        ci, bi = self.engine.branch_slots[self._section_branch]
+        ci, _ = self.engine.branch_slots[self._section_branch]
         ix = self.engine.state_index(f"{self._col_names[ci]}.x")
         scale = self.engine.x_scale[ix]
         tops = [e.x[ix] for e in events[-20:] if e.kind == "top" and e.label == self._section_branch][-1:]

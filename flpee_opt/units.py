@@ -11,7 +11,7 @@ the quantity has the dimension the field expects, and an error message that name
 from __future__ import annotations
 
 import re
-from functools import lru_cache
+from functools import cache
 
 import pint
 
@@ -48,7 +48,7 @@ class UnitError(ValueError):
     """A value could not be read as a quantity of the expected dimension."""
 
 
-@lru_cache(maxsize=None)
+@cache
 def _si_unit(dimension: str) -> pint.Unit:
     return ureg.Unit(SI_UNITS[dimension]) if SI_UNITS[dimension] else ureg.dimensionless
 

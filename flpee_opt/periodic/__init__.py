@@ -1,7 +1,7 @@
 """Periodic steady state: schedule of the cycle, collocation, shooting, stability, continuation."""
 
 from .collocation import CollocationProblem, CollocationSolution
-from .pss import PSSOptions, PSSResult, PeriodicSolveError, periodic_steady_state
+from .pss import PeriodicSolveError, PSSOptions, PSSResult, periodic_steady_state
 from .schedule import CycleSchedule, ScheduleError, schedule_from_simulation
 from .shooting import CycleShooting, ShootingSolution
 

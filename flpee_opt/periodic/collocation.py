@@ -93,7 +93,7 @@ class CollocationProblem:
         self.schedule = schedule
         self.degree = degree
         self.scheme = scheme
-        nx, nu, npar = engine.x.numel(), engine.u.numel(), engine.p.numel()
+        nx, npar = engine.x.numel(), engine.p.numel()
         self.nx = nx
         M = schedule.n_phases
         self.T_ref = schedule.period

@@ -180,7 +180,7 @@ def warm_up(sim: Simulator, options: PSSOptions, x0: np.ndarray | None = None, u
 
 def collocation_cycle(engine: Engine, schedule: CycleSchedule, sol: CollocationSolution) -> SimulationResult:
     """The collocation cycle in the form of a simulation result (for the summary, CSV and plots)."""
-    nv, nc = len(engine.controlled_valves), len(engine.config.columns)
+    nv = len(engine.controlled_valves)
     events: list[Event] = []
     tb = np.concatenate([[0.0], np.cumsum(sol.durations)])
     K_ends = []

@@ -51,7 +51,7 @@ class CycleSchedule:
     def period(self) -> float:
         return float(np.sum(self.durations))
 
-    def same_structure(self, other: "CycleSchedule") -> bool:
+    def same_structure(self, other: CycleSchedule) -> bool:
         return (self.n_phases == other.n_phases and all(a == b for a, b in zip(self.ends, other.ends))
                 and all(np.array_equal(a, b) for a, b in zip(self.modes, other.modes)))
 

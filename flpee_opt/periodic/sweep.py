@@ -9,8 +9,8 @@ largest Floquet multiplier; the points where the cycle is lost or turns unstable
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -25,7 +25,7 @@ class SweepSpec:
     values: np.ndarray  # SI
 
     @classmethod
-    def parse(cls, engine: Engine, text: str) -> "SweepSpec":
+    def parse(cls, engine: Engine, text: str) -> SweepSpec:
         """Parse ``PATH=START:STOP:N`` (START and STOP may carry units, e.g. ``200 degC``)."""
         if "=" not in text or text.count(":") != 2:
             raise ValueError(f"--sweep {text!r}: expected PATH=START:STOP:N, e.g. "
