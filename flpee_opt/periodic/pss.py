@@ -45,9 +45,9 @@ class PSSOptions:
     degree: int = 3
     scheme: str = "radau"
     grading: float = 2.0
-    warmup_cycles: int = 5
-    rre_rounds: int = 4
-    rre_tolerance: float = 1e-7
+    warmup_cycles: int = 4
+    rre_rounds: int = 3
+    rre_tolerance: float = 1e-5  # stop extrapolating once the section state jumps less than this
     floquet: bool = True
     shooting_check: bool = True
     min_stroke: float = 1e-3
