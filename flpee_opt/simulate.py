@@ -157,6 +157,9 @@ class Simulator:
         self._chunk = ca.integrator("chunk", "cvodes", dae, 0.0, self._chunk_grid, opts)
         self._g_chunk = engine.roots.map(self.CHUNK)
         self._g = engine.roots
+        g_expr = engine.roots(engine.x, engine.u, engine.p)
+        rhs_expr = engine.rhs(engine.x, engine.u, engine.p)
+        self._gdot_fn = ca.Function("roots_dot", [engine.x, engine.u, engine.p], [ca.jtimes(g_expr, engine.x, rhs_expr)])
         self._out = engine.outputs
         self.root_info = engine.root_info
         self._drive_idx = [engine.output_index(f"{c.name}.F_drive") for c in engine.config.columns]
@@ -235,6 +238,10 @@ class Simulator:
                                   "(check the model's parameters)")
         gs = np.asarray(self._g_chunk(ys[: self.nx, :], u, self.p))
         return ys.T, gs.T
+
+    def _gdot(self, y: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Time derivatives of the root functions along the flow (1/s)."""
+        return np.asarray(self._gdot_fn(y[: self.nx], u, self.p)).ravel()
 
     def _roots(self, y: np.ndarray, u: np.ndarray) -> np.ndarray:
         return np.asarray(self._g(y[: self.nx], u, self.p)).ravel()
@@ -325,7 +332,7 @@ class Simulator:
                     y_k0 = ys[k - 1] if k > 0 else y
                     step = tau * (self._chunk_grid[k] - (self._chunk_grid[k - 1] if k > 0 else 0.0))
                     sign_before = g_sign.copy()
-                    tau_ev, y_ev, fired = self._locate(y_k0, u, step, t_k0, crossed, g_sign)
+                    tau_ev, y_ev, fired = self._locate(y_k0, u, step, t_k0, crossed, g_sign, ys[k])
                     t, y = t_k0 + tau_ev, y_ev
                     g_new = self._roots(y, u)
                     break
@@ -482,41 +489,48 @@ class Simulator:
 
     # ---------------------------------------------------------------------------------------------
     def _locate(self, y0: np.ndarray, u: np.ndarray, tau: float, t0: float, crossed: np.ndarray,
-                g_sign: np.ndarray) -> tuple[float, np.ndarray, list[int]]:
+                g_sign: np.ndarray, y_end: np.ndarray | None = None) -> tuple[float, np.ndarray, list[int]]:
         """Earliest crossing among ``crossed`` within (0, tau] after state ``y0`` at ``t0``.
 
-        Illinois (modified regula falsi) on exact integrations from ``y0``; the returned state lies
-        just past the crossing (the root function has its new sign), within ~1e-12 s of it.
-        Returns (time offset, state, indices of the roots that have changed sign there).
+        Safeguarded Newton on exact integrations from ``y0``, with dg/dt = grad(g) . f from CasADi,
+        started from the root of the cubic Hermite interpolant of g on the step; the bracket is kept,
+        so it never fails.  The returned state lies just past the crossing (the root function has its new
+        sign), within ~1e-12 s of it.  Returns (time offset, state, indices of the roots that fired).
         """
+        tol = 1e-12 * max(1.0, abs(t0))
         g0 = self._roots(y0, u)
-        best_tau, best_y = tau, None
+        d0 = self._gdot(y0, u)
+        best_tau, best_y = tau, y_end
         for i in crossed:
+            pre = g_sign[i]
             lo, hi = 0.0, best_tau
             y_hi = self._advance(y0, u, hi, t0) if best_y is None else best_y
-            g_lo, g_hi = g0[i], self._roots(y_hi, u)[i]
-            if np.sign(g_hi) == g_sign[i]:
+            g_hi = self._roots(y_hi, u)[i]
+            if np.sign(g_hi) == pre:
                 continue  # crosses later than the earliest one found so far
-            side = 0
-            for _ in range(60):
-                if hi - lo <= 1e-12 * max(1.0, t0):
-                    break
-                denom = g_hi - g_lo
-                mid = hi - g_hi * (hi - lo) / denom if denom != 0 else 0.5 * (lo + hi)
-                if not lo < mid < hi:
-                    mid = 0.5 * (lo + hi)
-                y_mid = self._advance(y0, u, mid, t0)
-                g_mid = self._roots(y_mid, u)[i]
-                if np.sign(g_mid) == g_sign[i]:
-                    lo, g_lo = mid, g_mid
-                    if side == -1:
-                        g_hi *= 0.5
-                    side = -1
+            d_hi = self._gdot(y_hi, u)[i]
+            x = _hermite_root(g0[i], d0[i] * hi, g_hi, d_hi * hi) * hi
+            if not lo < x < hi:
+                x = hi * g0[i] / (g0[i] - g_hi) if g0[i] != g_hi else 0.5 * hi
+            for _ in range(40):
+                y_x = self._advance(y0, u, x, t0)
+                g_x = self._roots(y_x, u)[i]
+                on_pre = np.sign(g_x) == pre
+                if on_pre:
+                    lo = x
                 else:
-                    hi, g_hi, y_hi = mid, g_mid, y_mid
-                    if side == 1:
-                        g_lo *= 0.5
-                    side = 1
+                    hi, y_hi = x, y_x
+                if hi - lo <= 2 * tol:
+                    break
+                d_x = self._gdot(y_x, u)[i]
+                nxt = x - g_x / d_x if d_x != 0 else 0.5 * (lo + hi)
+                if not on_pre and x - nxt <= tol:
+                    break  # x is past the crossing, within tol of it
+                if on_pre:
+                    nxt += tol  # aim just past the crossing
+                if not lo < nxt < hi:
+                    nxt = 0.5 * (lo + hi)
+                x = nxt
             best_tau, best_y = hi, y_hi
         if best_y is None:
             best_y = self._advance(y0, u, best_tau, t0)
@@ -582,6 +596,15 @@ class Simulator:
         if not tops or not bottoms:
             return None
         return abs(tops[0] - bottoms[0]) * scale
+
+
+def _hermite_root(g0: float, s0: float, g1: float, s1: float) -> float:
+    """Root in (0, 1) of the cubic Hermite interpolant with values g0, g1 and slopes s0, s1 (per unit
+    interval); -1 when there is none."""
+    # p(s) = (2s^3 - 3s^2 + 1) g0 + (s^3 - 2s^2 + s) s0 + (-2s^3 + 3s^2) g1 + (s^3 - s^2) s1
+    coeffs = [2 * g0 + s0 - 2 * g1 + s1, -3 * g0 - 2 * s0 + 3 * g1 - s1, s0, g0]
+    roots = [r.real for r in np.roots(coeffs) if abs(r.imag) < 1e-9 and 0.0 < r.real < 1.0]
+    return min(roots) if roots else -1.0
 
 
 def simulate(engine: Engine, t_end: float | None = None, until_periodic: bool = False,
