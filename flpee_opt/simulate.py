@@ -133,6 +133,7 @@ class Simulator:
     """
 
     CHUNK = 8
+    REARM = 1e-9
 
     def __init__(self, engine: Engine, p: np.ndarray | None = None, rtol: float | None = None,
                  atol: float | None = None, max_step: float | None = None) -> None:
@@ -315,6 +316,9 @@ class Simulator:
         good_streak = 0
         n_steps = 0
         g_sign = self._post_signs(self._roots(y, u), [], np.zeros(0), u)
+        # a root that has just fired is disarmed until it moves REARM away from zero, so that a root
+        # lying on zero right after its event (value ~1e-12) cannot chatter (Zeno) at the same instant
+        armed = np.ones(len(self.root_info), dtype=bool)
 
         while t < t_end - 1e-14:
             t_next = min(t + self.CHUNK * h, t_end, *(a[0] for a in pending)) if pending else min(
@@ -326,7 +330,9 @@ class Simulator:
             fired: list[int] = []
             sign_before = g_sign.copy()
             for k in range(self.CHUNK):
-                crossed = np.where(mask & (np.sign(gs[k]) != g_sign) & ~(self._is_limit & (g_sign < 0)))[0]
+                armed |= np.abs(gs[k]) > self.REARM
+                # a crossing is a strict change of sign (a root resting exactly on zero has not crossed)
+                crossed = np.where(mask & armed & (gs[k] * g_sign < 0) & ~(self._is_limit & (g_sign < 0)))[0]
                 if crossed.size:
                     t_k0 = t + tau * (self._chunk_grid[k - 1] if k > 0 else 0.0)
                     y_k0 = ys[k - 1] if k > 0 else y
@@ -339,7 +345,7 @@ class Simulator:
                 samples_t.append(t + tau * self._chunk_grid[k])
                 samples_y.append(ys[k].copy())
                 samples_u.append(u.copy())
-                g_sign = np.where(gs[k] != 0, np.sign(gs[k]), g_sign)
+                g_sign = np.where(armed & (gs[k] != 0), np.sign(gs[k]), g_sign)
             else:
                 t, y = t_next, ys[-1].copy()
                 g_new = gs[-1]
@@ -407,10 +413,13 @@ class Simulator:
                     u_before=u_before, u_after=u.copy(), section=new_section,
                     schedules=len(pending) > n_pending_before))
             if fired or due:
-                g_sign = self._post_signs(self._roots(y, u), fired, sign_before, u)
+                new_sign = self._post_signs(self._roots(y, u), fired, sign_before, u)
+                new_sign[~armed] = g_sign[~armed]  # disarmed roots sit on zero: keep their post-event sign
+                g_sign = new_sign
+                armed[fired] = False
                 samples_u[-1] = u.copy()
             else:
-                g_sign = np.where(g_new != 0, np.sign(g_new), g_sign)
+                g_sign = np.where(armed & (g_new != 0), np.sign(g_new), g_sign)
 
             # ---- sections: sample buffer, progress, periodicity -------------------------------------
             if not new_section:
@@ -506,7 +515,7 @@ class Simulator:
             lo, hi = 0.0, best_tau
             y_hi = self._advance(y0, u, hi, t0) if best_y is None else best_y
             g_hi = self._roots(y_hi, u)[i]
-            if np.sign(g_hi) == pre:
+            if g_hi * pre >= 0:
                 continue  # crosses later than the earliest one found so far
             d_hi = self._gdot(y_hi, u)[i]
             x = _hermite_root(g0[i], d0[i] * hi, g_hi, d_hi * hi) * hi
@@ -515,7 +524,7 @@ class Simulator:
             for _ in range(40):
                 y_x = self._advance(y0, u, x, t0)
                 g_x = self._roots(y_x, u)[i]
-                on_pre = np.sign(g_x) == pre
+                on_pre = g_x * pre >= 0
                 if on_pre:
                     lo = x
                 else:
@@ -535,7 +544,7 @@ class Simulator:
         if best_y is None:
             best_y = self._advance(y0, u, best_tau, t0)
         g_final = self._roots(best_y, u)
-        fired = [int(i) for i in crossed if np.sign(g_final[i]) != g_sign[i]]
+        fired = [int(i) for i in crossed if g_final[i] * g_sign[i] < 0]
         return best_tau, best_y, fired
 
     def _post_signs(self, g: np.ndarray, fired: list[int], sign_before: np.ndarray,
