@@ -1,0 +1,195 @@
+"""Synthetic experiments: records generated from the model with known parameters, for tests and demos.
+
+The truth is simulated by the event-driven simulator (:mod:`flpee_opt.simulate`: exact stick-slip dry
+friction, exact events), on a fine output grid (0.5 ms), and interpolated linearly at the sample instants
+(interpolation error < 1e-7 m and < 0.1 Pa for the shipped rigs, far below any sensor noise).  On top of
+the model output the generator adds, per channel:
+
+* white Gaussian sensor noise of standard deviation ``noise``;
+* a constant sensor ``offset``;
+* for level channels read by a lidar on a float, the float artefact ``float_sink * max(0, a)`` (see
+  :mod:`.measurement`);
+
+and per record a sample-time ``jitter`` (standard deviation, s): the sample instants are
+``t_k = k / rate + e_k``, e_k ~ N(0, jitter) clipped to +-0.4/rate.  With ``timestamps: actual`` (default)
+the CSV holds the true instants (a DAQ that logs its clock); with ``timestamps: nominal`` it holds
+``k / rate`` while the samples were taken at the jittered instants (an unmodelled timing error).
+
+The sidecar metadata records the truth (parameters, offsets, float gain, seed) under ``synthetic:``.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import casadi as ca
+import numpy as np
+import yaml
+
+from ..config import load_model
+from ..model import build_engine
+from ..simulate import Simulator
+from ..units import to_si
+from .measurement import output_and_acceleration
+from .records import Measures, Record, RecordMeta, dump_metadata, record_from_arrays, resolve_channel, unit_factor
+
+
+@dataclass
+class SyntheticChannel:
+    """A channel of a synthetic record.  ``noise`` and ``offset`` are in ``unit``; ``float_sink`` in s^2."""
+
+    name: str
+    measures: dict[str, Any] | str
+    quantity: str
+    unit: str
+    noise: float
+    offset: float = 0.0
+    float_sink: float = 0.0
+    sensor: str = ""
+
+    @classmethod
+    def from_dict(cls, name: str, data: dict[str, Any]) -> "SyntheticChannel":
+        known = {"measures", "quantity", "unit", "noise", "offset", "float_sink", "sensor"}
+        extra = set(data) - known
+        if extra:
+            raise ValueError(f"synthetic channel {name!r}: unknown keys {sorted(extra)} (known: {sorted(known)})")
+        return cls(name=name, **data)
+
+
+@dataclass
+class SyntheticSpec:
+    engine: str
+    channels: list[SyntheticChannel]
+    truth: dict[str, Any] = field(default_factory=dict)
+    set: dict[str, Any] = field(default_factory=dict)
+    t_end: float = 30.0
+    rate: float = 100.0
+    jitter: float = 0.0
+    timestamps: str = "actual"
+    seed: int = 0
+    name: str = "synthetic"
+    notes: str = ""
+
+
+def _num(value: Any, dimension: str) -> float:
+    return to_si(value, dimension) if isinstance(value, str) else float(value)
+
+
+def generate(spec: SyntheticSpec) -> tuple[np.ndarray, dict[str, np.ndarray], RecordMeta]:
+    """Simulate the truth and return (CSV time column, CSV channel columns in channel units, metadata)."""
+    overrides = dict(spec.set)
+    overrides.update(spec.truth)
+    config = load_model(spec.engine, overrides)
+    engine = build_engine(config)
+    rng = np.random.default_rng(spec.seed)
+    rate = float(spec.rate)
+    dt = 1.0 / rate
+    n = int(math.floor(spec.t_end * rate + 1e-9)) + 1
+    t_nom = dt * np.arange(n)
+    jitter = float(spec.jitter)
+    if jitter > 0:
+        e = np.clip(rng.normal(0.0, jitter, n), -0.4 * dt, 0.4 * dt)
+        e[0] = abs(e[0])
+        t_true = np.clip(t_nom + e, 0.0, None)
+    else:
+        t_true = t_nom.copy()
+    sim = Simulator(engine)
+    result = sim.run(t_end=float(t_true[-1]) + 2 * dt, output_step=min(5e-4, dt / 10))
+    if result.status == "stopped":
+        raise RuntimeError(f"synthetic record {spec.name!r}: the simulation stopped: {result.message}")
+    # states by linear interpolation, modes of the left sample
+    ts = result.t
+    order = np.argsort(ts, kind="stable")
+    ts, xs, us = ts[order], result.x[order], result.u[order]
+    X = np.column_stack([np.interp(t_true, ts, xs[:, j]) for j in range(xs.shape[1])])
+    left = np.clip(np.searchsorted(ts, t_true, side="right") - 1, 0, len(ts) - 1)
+    U = us[left]
+    p = engine.p_values
+    x_sym, u_sym = ca.SX.sym("x", engine.x.numel()), ca.SX.sym("u", len(engine.modes))
+    metas: dict[str, Any] = {}
+    columns: dict[str, np.ndarray] = {}
+    truth_channels: dict[str, Any] = {}
+    p_amb = engine.param_value("ambient.pressure")
+    for ch in spec.channels:
+        measures = ch.measures if isinstance(ch.measures, dict) else {"output": ch.measures}
+        from .records import ChannelMeta
+
+        meta = ChannelMeta(quantity=ch.quantity, unit=ch.unit, measures=Measures(**measures), noise=ch.noise,
+                           sensor=ch.sensor)
+        rc = resolve_channel(engine, ch.name, meta)
+        h, a = output_and_acceleration(engine, rc.index, x_sym, u_sym, engine.p)
+        fn = ca.Function("ha", [x_sym, u_sym, engine.p], [h, a]).map(n)
+        hv, av = (np.asarray(v).ravel() for v in fn(X.T, U.T, p))
+        if rc.gauge:
+            hv = hv - p_amb
+        physical = hv - (ch.float_sink * np.maximum(av, 0.0) if ch.float_sink else 0.0)
+        scale, shift = unit_factor(ch.unit, ch.quantity)
+        reading = (physical - shift) / scale + ch.offset + ch.noise * rng.standard_normal(n)
+        columns[ch.name] = reading
+        metas[ch.name] = {"quantity": ch.quantity, "unit": ch.unit, "measures": measures, "noise": ch.noise,
+                          "sensor": ch.sensor or "synthetic"}
+        truth_channels[ch.name] = {"offset": ch.offset, "float_sink_s2": ch.float_sink, "noise": ch.noise}
+    t_csv = t_true if spec.timestamps == "actual" else t_nom
+    meta = RecordMeta.model_validate({
+        "record": spec.name,
+        "engine": str(spec.engine),
+        "set": {k: v for k, v in spec.set.items()},
+        "date": _dt.date.today().isoformat(),
+        "acquisition_rate": f"{rate:g} Hz",
+        "notes": spec.notes or "synthetic record generated by flpee_opt.calibration.synthetic",
+        "channels": metas,
+        "synthetic": {"truth": {k: v for k, v in spec.truth.items()},
+                      "truth_si": {k: engine.param_value(k) for k in spec.truth},
+                      "channels": truth_channels, "seed": spec.seed, "jitter_s": jitter,
+                      "timestamps": spec.timestamps, "t_end_s": spec.t_end,
+                      "simulation": result.message},
+    })
+    return t_csv, columns, meta
+
+
+def write_record(t: np.ndarray, columns: dict[str, np.ndarray], meta: RecordMeta, csv_path: str | Path) -> Path:
+    """Write RUN.csv and RUN.yaml; the engine path in the metadata is made relative to the YAML."""
+    import pandas as pd
+
+    csv_path = Path(csv_path)
+    csv_path.parent.mkdir(parents=True, exist_ok=True)
+    meta = meta.model_copy(deep=True)
+    if meta.engine:
+        meta.engine = os.path.relpath(Path(meta.engine).resolve(), csv_path.parent.resolve())
+    pd.DataFrame({meta.time_column: t, **columns}).to_csv(csv_path, index=False, float_format="%.9g")
+    csv_path.with_suffix(".yaml").write_text(dump_metadata(meta))
+    return csv_path
+
+
+def synthetic_record(spec: SyntheticSpec) -> Record:
+    """Generate a record in memory (validated exactly like a record read from files)."""
+    t, columns, meta = generate(spec)
+    meta = meta.model_copy(update={"engine": str(Path(spec.engine).resolve())})
+    rec = record_from_arrays(spec.name, t, columns, meta, source=f"<synthetic {spec.name}>")
+    return rec
+
+
+def spec_from_dict(data: dict[str, Any], base: Path | None = None) -> SyntheticSpec:
+    """A :class:`SyntheticSpec` from a study entry ``synthetic: {...}`` (paths relative to ``base``)."""
+    data = dict(data)
+    engine = data.pop("engine")
+    if base is not None and not Path(engine).is_absolute():
+        engine = str((base / engine).resolve())
+    chans = [SyntheticChannel.from_dict(k, v) for k, v in (data.pop("channels") or {}).items()]
+    for key in ("t_end", "jitter"):
+        if isinstance(data.get(key), str):
+            data[key] = to_si(data[key], "time")
+    if isinstance(data.get("rate"), str):
+        from ..units import ureg
+
+        data["rate"] = float(ureg.Quantity(data["rate"]).to("Hz").magnitude)
+    known = set(SyntheticSpec.__dataclass_fields__) - {"engine", "channels"}
+    extra = set(data) - known
+    if extra:
+        raise ValueError(f"synthetic record: unknown keys {sorted(extra)} (known: {sorted(known)})")
+    return SyntheticSpec(engine=engine, channels=chans, **data)
