@@ -270,6 +270,21 @@ def _pss_sweep(engine, text: str, options, out_dir: Path, plots: bool) -> None:
 
 
 @app.command()
+def calibrate(
+    study: Path,
+    out: Annotated[Path, typer.Option(help="Result folder")] = Path("results/calibration"),
+    verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Show IPOPT's iterations")] = False,
+) -> None:
+    """Least-squares fit of model parameters (friction, losses, ...) to experimental records (STUDY.yaml)."""
+    try:
+        from .calibration import calibrate_command
+    except ImportError as exc:  # pragma: no cover - only while the calibration package is incomplete
+        err_console.print(f"[red]error:[/red] calibration is not available in this build ({exc})")
+        raise typer.Exit(2) from None
+    raise typer.Exit(calibrate_command(str(study), str(out), verbose=verbose))
+
+
+@app.command()
 def verify(
     case: Annotated[list[str] | None, typer.Option("--case", help="Run only these cases")] = None,
     json_path: Annotated[Path | None, typer.Option("--json", help="Write results as JSON")] = None,
