@@ -245,7 +245,11 @@ def periodic_steady_state(engine: Engine, p: np.ndarray | None = None, options: 
         return PSSResult("no_cycle", f"no self-sustained cycle: stroke {stroke:.3g} m after {cycles} cycles",
                          engine, p, timings=timings, warmup=run, warmup_cycles=cycles)
     result = solve_from_run(engine, p, sim, run, options, timings, cycles)
-    if result.verdict == "failed" and options.fallback_cycles > 0:
+    unstable = result.verdict == "cycle" and result.stable is False
+    if (result.verdict == "failed" or unstable) and options.fallback_cycles > 0:
+        # an unstable cycle is not one the engine can run on: the warm-up may have stopped short of the
+        # attractor (e.g. before the tank reached the discharge pressure), so let time-stepping decide
+        first = result.message
         # let the time-stepper decide: run on from the last simulated state until periodic or dead
         t0 = time.perf_counter()
         longer = sim.run(until_periodic=True, max_cycles=options.fallback_cycles, keep_cycles=1, x0=run.x_final,
@@ -257,7 +261,8 @@ def periodic_steady_state(engine: Engine, p: np.ndarray | None = None, options: 
                              f"{result.message})", engine, p, timings=timings, warmup=longer, warmup_cycles=cycles)
         if longer.status == "periodic":
             result = solve_from_run(engine, p, sim, longer, options, timings, cycles)
-            result.message += f" (after a fallback of {longer.cycles} time-stepping cycles)"
+            result.message += (f" (after a fallback of {longer.cycles} time-stepping cycles; first attempt: "
+                               f"{first})")
     return result
 
 
