@@ -67,10 +67,11 @@ class CalibrationError(RuntimeError):
 # --------------------------------------------------------------------------------------------------
 @dataclass
 class FreeParameter:
-    """A parameter to estimate (SI values).  ``per_record``: one value per record (e.g. initial states)."""
+    """A parameter to estimate (SI values).  ``per_record``: one value per record (e.g. initial states); its
+    ``initial`` may then be None: each record's own value (engine file and the record's overrides)."""
 
     path: str
-    initial: float
+    initial: float | None
     lower: float = -math.inf
     upper: float = math.inf
     scale: float | None = None
@@ -107,7 +108,7 @@ class RecordFit:
 class EstimatorOptions:
     method: str = "multiple_shooting"
     interval: float = 0.1  # s between shooting nodes
-    integrator: str = "auto"  # auto | rk4 | ros2 (auto: rk4 unless it needs more than 12 substeps per sample)
+    integrator: str = "rk4"  # rk4 (default, also 'auto') | ros3p | ros2: see the module docstring
     substeps: int | None = None  # per sample interval; None: automatic
     velocity_width: float = 1e-4  # m/s, final smoothing width of the dry-friction sign
     continuation: list[float] | bool = True  # widths before the final one; True: [1e-3]
@@ -262,6 +263,7 @@ class Estimator:
         self._check_parameters()
         self._prepare_channels()
         self._prepare_records()
+        self._record_initials()
         self._build()
 
     # ---- checks and data -------------------------------------------------------------------------
@@ -281,12 +283,30 @@ class Estimator:
             info = infos[fp.path]
             fp.lower = max(fp.lower, info.lower)
             fp.upper = min(fp.upper, info.upper)
+            if fp.initial is None:
+                if not fp.per_record:
+                    raise CalibrationError(f"parameter {fp.path!r}: an initial guess is required (only per-record "
+                                           "parameters may take each record's own value)")
+                continue
             if not fp.lower <= fp.initial <= fp.upper:
                 raise CalibrationError(f"parameter {fp.path!r}: initial guess {fp.initial:.6g} {info.unit} lies outside "
                                        f"its bounds [{fp.lower:.6g}, {fp.upper:.6g}]")
+
+    def _record_initials(self) -> None:
+        """Initial guesses and scales of per-record parameters that take each record's own value."""
+        self.per_record_initial: dict[tuple[int, str], float] = {}
+        for fp in self.parameters:
+            i = self.names.index(fp.path)
+            for r, rd in enumerate(self.rdata):
+                value = rd.p_base[i] if fp.initial is None else fp.initial
+                if not fp.lower <= value <= fp.upper:
+                    raise CalibrationError(f"parameter {fp.path!r}: the initial value {value:.6g} of record {rd.name!r} "
+                                           f"lies outside the bounds [{fp.lower:.6g}, {fp.upper:.6g}]")
+                self.per_record_initial[(r, fp.path)] = float(value)
             if fp.scale is None:
+                ref = max(abs(self.per_record_initial[(r, fp.path)]) for r in range(len(self.rdata)))
                 span = fp.upper - fp.lower
-                fp.scale = abs(fp.initial) if fp.initial != 0 else (span if math.isfinite(span) and span > 0 else 1.0)
+                fp.scale = ref if ref > 0 else (span if math.isfinite(span) and span > 0 else 1.0)
 
     def _prepare_channels(self) -> None:
         self.channel_fit = {c.name: c for c in self.channels_in}
@@ -444,10 +464,7 @@ class Estimator:
         self._jac = jac
         self._sym = (x, p, w, vo, st)
         self._guess_sims = self._guess_simulations()
-        self.integrator = opts.integrator
-        if opts.integrator == "auto":
-            n_rk4 = opts.substeps or self._auto_substeps(jac, opts.velocity_width)
-            self.integrator = "rk4" if n_rk4 <= 24 else "ros2"
+        self.integrator = "rk4" if opts.integrator == "auto" else opts.integrator
         self.substeps = opts.substeps or self._auto_substeps(jac, opts.velocity_width)
 
         # ---- decision vector layout ----
@@ -471,7 +488,7 @@ class Estimator:
                 q_scale.append(fp.scale)
                 q_lb.append(fp.lower / fp.scale)
                 q_ub.append(fp.upper / fp.scale)
-                q_init.append(fp.initial / fp.scale)
+                q_init.append(self.per_record_initial[(r, fp.path)] / fp.scale)
         for r, rd in enumerate(self.rdata):
             for ci, rc, *_ in rd.channels:
                 name = self.channel_list[ci]
@@ -689,16 +706,17 @@ class Estimator:
                 out.append((np.array([rd.grid[0]]), x0[None, :]))
         return out
 
-    def _stiffness(self, jac: ca.Function, width: float) -> float:
+    def _stiffness(self, jac: ca.Function, width: float, points: list | None = None) -> float:
         """Largest |eigenvalue| of the smoothed model's Jacobian along the initial-guess trajectories, with the
         column velocities also set to zero (where the smoothed dry friction is stiffest)."""
         cache = self.__dict__.setdefault("_stiffness_cache", {})
-        if width in cache:
+        if points is None and width in cache:
             return cache[width]
         vel = [i for i, n in enumerate(self.state_names) if n.endswith(".v")]
         lam = 0.0
-        for rd, (ts, xs) in zip(self.rdata, self._guess_sims):
-            p = self._guess_p(rd)
+        if points is None:
+            points = [(self._guess_p(rd), xs) for rd, (ts, xs) in zip(self.rdata, self._guess_sims)]
+        for rd, (p, xs) in zip(self.rdata, points):
             pts = xs[:: max(1, len(xs) // 400)]
             still = pts.copy()
             still[:, vel] = 0.0
@@ -706,10 +724,11 @@ class Estimator:
                 jm = np.asarray(jac(s, p, width, rd.valve_open, np.zeros(self.nc)))
                 if np.all(np.isfinite(jm)):
                     lam = max(lam, float(np.max(np.abs(np.linalg.eigvals(jm)))))
-        cache[width] = lam
+        if points is None:
+            cache[width] = lam
         return lam
 
-    def _auto_substeps(self, jac: ca.Function, width: float) -> int:
+    def _auto_substeps(self, jac: ca.Function, width: float, points: list | None = None) -> int:
         """Substeps per sample interval: RK4 needs |lambda| h <= 2.5 (stability) along the initial-guess
         trajectory; ROS2 (L-stable) takes steps of at most 1 ms for accuracy."""
         dt = max(float(np.max(rd.dts)) for rd in self.rdata)
@@ -717,13 +736,14 @@ class Estimator:
             return int(min(40, max(2, math.ceil(dt / 1e-3 - 1e-9))))
         if self.integrator == "ros3p":
             return int(min(40, max(2, math.ceil(dt / 2.5e-3 - 1e-9))))
-        lam = self._stiffness(jac, width)
+        lam = self._stiffness(jac, width, points)
         return int(min(64, max(2, math.ceil(dt * lam / 2.5))))
 
     def _guess_p(self, rd: _RecordData) -> np.ndarray:
         p = rd.p_base.copy()
+        r = next(i for i, x in enumerate(self.rdata) if x is rd)
         for fp in self.parameters:
-            p[self.names.index(fp.path)] = fp.initial
+            p[self.names.index(fp.path)] = self.per_record_initial[(r, fp.path)]
         return p
 
     # ---- initialisation ---------------------------------------------------------------------------
@@ -750,6 +770,8 @@ class Estimator:
             ts, xs = self._guess_sims[r]
             nodes = np.column_stack([np.interp(node_t, ts, xs[:, j]) for j in range(nx)])  # (N, nx)
             x0_data = x0.copy()
+            fixed: set[int] = set()
+            linear_channels: set[int] = set()
             # data-based states from linear single-state channels
             for ci, rc, gidx, y, sigma in rd.channels:
                 lin = self._linear_state(rc, p, rd.valve_open)
@@ -770,11 +792,14 @@ class Estimator:
                 ys = savgol_filter(y, win, 3)
                 nodes[:, i] = (np.interp(node_t, tk, ys) - beta) / alpha
                 x0_data[i] = (np.interp(rd.grid[0], tk, ys) - beta) / alpha
+                fixed.add(i)
+                linear_channels.add(ci)
                 if deriv is not None:
                     j, gamma, delta = deriv
                     yd = savgol_filter(y, win, 3, deriv=1, delta=dt)
                     nodes[:, j] = (np.interp(node_t, tk, yd) - delta) / gamma
                     x0_data[j] = (np.interp(rd.grid[0], tk, yd) - delta) / gamma
+                    fixed.add(j)
                     # stuck intervals seen in the data: the measured level at rest (|dy/dt| below the noise level
                     # of the smoothed derivative) for at least 2 s
                     vname = self.state_names[j]
@@ -797,6 +822,9 @@ class Estimator:
                             else:
                                 k += 1
             self._data_sched.append(sched)
+            others = [ch for ch in rd.channels if ch[0] not in linear_channels]
+            if others:
+                nodes = self._invert_outputs(rd, p, nodes, node_t, others, fixed)
             s0, s1 = self.node_slices[r]
             w0[s0:s1] = nodes.ravel()
             for k, (kind, info) in enumerate(self.layout):
@@ -804,6 +832,48 @@ class Estimator:
                     w0[k] = x0_data[info[1]]
         lo, hi = self.lbw, self.ubw
         return np.clip(w0, np.where(np.isfinite(lo), lo, -np.inf), np.where(np.isfinite(hi), hi, np.inf))
+
+    def _invert_outputs(self, rd: _RecordData, p: np.ndarray, nodes: np.ndarray, node_t: np.ndarray,
+                        channels: list, fixed: set[int]) -> np.ndarray:
+        """Move the node states towards the measurements of the channels that are not a single state (e.g. a
+        chamber pressure): a few Gauss-Newton steps on sum ((y - h(x)) / sigma)^2 + sum ((x - x_guess) / s)^2,
+        with a tight prior (s = 1e-4) on states already taken from the data and a loose one (s = 0.05) on the
+        others (scaled states)."""
+        if not hasattr(self, "_hjac"):
+            x, pp, w, vo, st = self._sym
+            y = self.yfun(x, pp, w, vo, st)
+            self._hjac = ca.Function("hjac", [x, pp, w, vo, st], [y, ca.jacobian(y, x)])
+        rows = [self.row_h[self.channel_list[ch[0]]] for ch in channels]
+        sig = np.array([ch[4] for ch in channels])
+        p_amb = p[self.engine.param_index("ambient.pressure")]
+        meas = []
+        for ci, rc, gidx, y, sigma in channels:
+            name = self.channel_list[ci]
+            off = self.channel_fit[name].offset
+            yy = y - (float(off) if isinstance(off, (int, float)) else 0.0) + (p_amb if rc.gauge else 0.0)
+            meas.append(np.interp(node_t, rd.grid[gidx], yy))
+        meas = np.array(meas).T  # (N, nch)
+        prior = np.array([1e-4 if i in fixed else 5e-2 for i in range(self.nx)])
+        out = nodes.copy()
+        for j in range(len(out)):
+            xg = out[j].copy()
+            xj = xg.copy()
+            for _ in range(4):
+                yv, jv = self._hjac(xj, p, 1e-3, rd.valve_open, np.zeros(self.nc))
+                yv = np.asarray(yv).ravel()[rows]
+                jv = np.asarray(jv)[rows]
+                if not (np.all(np.isfinite(yv)) and np.all(np.isfinite(jv))):
+                    break
+                a = (jv / sig[:, None])
+                lhs = a.T @ a + np.diag(1.0 / prior ** 2)
+                rhs = a.T @ ((meas[j] - yv) / sig) - (xj - xg) / prior ** 2
+                step = np.linalg.solve(lhs, rhs)
+                xj = xj + step
+                if np.max(np.abs(step)) < 1e-10:
+                    break
+            if np.all(np.isfinite(xj)):
+                out[j] = xj
+        return out
 
     def _linear_state(self, rc, p: np.ndarray, vo: np.ndarray):
         """If channel output = alpha * x_i + beta and its time derivative = gamma * x_j + delta (scaled states),
@@ -961,6 +1031,11 @@ class Estimator:
         for width in widths:
             self._activate(opts.substeps or self._auto_substeps(self._jac, width))
             w = self._ipopt(w, self._pvec(width, first), "continuation", stages, iters, loose=True)
+        if widths and not opts.substeps:
+            # substeps for the final width from the stiffness at the continuation estimate (not the initial guess)
+            p_now = np.asarray(self.pfun(w))
+            pts = [(p_now[:, r], w[a:b].reshape(-1, self.nx)) for r, (a, b) in enumerate(self.node_slices)]
+            self.substeps = self._auto_substeps(self._jac, opts.velocity_width, pts)
         self._activate(self.substeps)
         schedules = None
         sched_info: dict[str, Any] = {"used": use_schedule}
@@ -1144,8 +1219,8 @@ class Estimator:
                 params[info.path] = entry(k, info.initial, units[info.path], info.lower, info.upper)
             elif kind == "per_record":
                 rr, fp = info
-                per_record.setdefault(self.rdata[rr].name, {})[fp.path] = entry(k, fp.initial, units[fp.path],
-                                                                                 fp.lower, fp.upper)
+                per_record.setdefault(self.rdata[rr].name, {})[fp.path] = entry(
+                    k, self.per_record_initial[(rr, fp.path)], units[fp.path], fp.lower, fp.upper)
             elif kind == "offset":
                 rr, name = info
                 nuisance[self.q_names[k]] = entry(k, 0.0, self.resolved[name].unit_si, -math.inf, math.inf)
@@ -1257,6 +1332,22 @@ class Estimator:
             S[:, k] = (self._exact_eval(wk, records=self._records_of(k), base=base)["r"] - base["r"]) / h
         return S
 
+    @staticmethod
+    def _projected_step(S: np.ndarray, r: np.ndarray, q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """Gauss-Newton step with the unknowns that sit on a bound and would leave it held fixed."""
+        free = np.ones(len(q), dtype=bool)
+        tol = 1e-9 * np.maximum(1.0, np.abs(q))
+        for _ in range(len(q) + 1):
+            dq = np.zeros(len(q))
+            if free.any():
+                _, _, finv = _normalised_inverse(S[:, free])
+                dq[free] = -finv @ (S[:, free].T @ r)
+            out = free & (((q - lo <= tol) & (dq < 0)) | ((hi - q <= tol) & (dq > 0)))
+            if not out.any():
+                return dq
+            free &= ~out
+        return dq
+
     def _records_of(self, k: int) -> list[int] | None:
         kind, info = self.layout[k]
         if kind in ("per_record", "offset", "x0"):
@@ -1273,8 +1364,9 @@ class Estimator:
 
         nq = self.nq
         lo, hi = self.lbw[:nq], self.ubw[:nq]
-        q0 = w[:nq].copy()
         wq = w.copy()
+        wq[:nq] = np.clip(wq[:nq], lo, hi)  # IPOPT may leave a bound by its tolerance
+        q0 = wq[:nq].copy()
         try:
             exact = self._exact_eval(wq)
         except SimulationError as exc:
@@ -1288,7 +1380,7 @@ class Estimator:
             _, _, finv = _normalised_inverse(S)
             s2 = max(cost / max(n - nq, 1), 1e-300)
             sigma_q = np.sqrt(np.maximum(np.diag(finv) * s2, 1e-300))
-            dq = -finv @ (S.T @ exact["r"])
+            dq = self._projected_step(S, exact["r"], wq[:nq], lo, hi)
             rel = float(np.max(np.abs(dq) / sigma_q)) if nq else 0.0
             if rel < 0.01:
                 converged = True

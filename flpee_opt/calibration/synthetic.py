@@ -54,10 +54,20 @@ class SyntheticChannel:
 
     @classmethod
     def from_dict(cls, name: str, data: dict[str, Any]) -> "SyntheticChannel":
+        from .records import _difference_in_unit
+
         known = {"measures", "quantity", "unit", "noise", "offset", "float_sink", "sensor"}
         extra = set(data) - known
         if extra:
             raise ValueError(f"synthetic channel {name!r}: unknown keys {sorted(extra)} (known: {sorted(known)})")
+        data = dict(data)
+        for key in ("noise", "offset"):
+            if isinstance(data.get(key), str):
+                data[key] = _difference_in_unit(data[key], data["unit"], data["quantity"])
+        if isinstance(data.get("float_sink"), str):
+            from ..units import ureg
+
+            data["float_sink"] = float(ureg.Quantity(data["float_sink"]).to("s^2").magnitude)
         return cls(name=name, **data)
 
 
@@ -193,3 +203,56 @@ def spec_from_dict(data: dict[str, Any], base: Path | None = None) -> SyntheticS
     if extra:
         raise ValueError(f"synthetic record: unknown keys {sorted(extra)} (known: {sorted(known)})")
     return SyntheticSpec(engine=engine, channels=chans, **data)
+
+
+# --------------------------------------------------------------------------------------------------
+# the shipped example records (tests/data/calib_*)
+# --------------------------------------------------------------------------------------------------
+def example_specs(models_dir: Path) -> list[SyntheticSpec]:
+    """The synthetic records shipped in tests/data (regenerate with ``python -m flpee_opt.calibration.synthetic``).
+
+    TUS1: open U released from about -80 mm and -50 mm (the true releases differ from the nominal ones in the
+    metadata, as they would on a rig), 30 s at 100 Hz, lidar on the left float: noise 0.3 mm, offset +1.5 mm,
+    float sink 1e-3 s^2, sample-time jitter 1 ms.  Truth: dry 0.02 N, viscous 0.1 N s/m.
+    TUS12a: tank over one branch discharged through a 10 mm orifice, 15 s at 100 Hz, gauge pressure (noise 20 Pa,
+    offset +0.15 kPa) and lidar (noise 0.5 mm, offset +3 mm, float sink 2e-3 s^2).  Truth: Cd 0.65 and dry
+    friction 0.5 N (run1) or 1 N (dry1), the two values of the paper's Figure 9.
+    """
+    tus1 = str(models_dir / "rigs" / "tus1_open_u.yaml")
+    tus12 = str(models_dir / "rigs" / "tus12a_tank_u.yaml")
+    lidar1 = SyntheticChannel("lidar", {"branch": "left"}, "length", "mm", 0.3, offset=1.5, float_sink=1e-3,
+                              sensor="lidar on a float (left branch)")
+    friction1 = {"columns.main.friction.dry_force": "0.02 N", "columns.main.friction.viscous_coefficient": "0.1 N*s/m"}
+    p_tank = SyntheticChannel("p_tank", {"chamber": "tank", "quantity": "pressure", "reference": "gauge"}, "pressure",
+                              "kPa", 0.02, offset=0.15, sensor="piezoresistive gauge, 0-20 kPa")
+    lidar12 = SyntheticChannel("lidar", {"branch": "tank_side"}, "length", "mm", 0.5, offset=3.0, float_sink=2e-3,
+                               sensor="lidar on a float (tank-side branch)")
+    truth12 = {"valves.discharge.discharge_coefficient": 0.65}
+    return [
+        SyntheticSpec(tus1, [lidar1], truth={**friction1, "columns.main.initial.displacement": "-78.6 mm"},
+                      set={"columns.main.initial.displacement": "-80 mm"}, t_end=30, rate=100, jitter=1e-3,
+                      seed=11, name="calib_tus1_run1", notes="TUS1 free oscillation, released from about -80 mm"),
+        SyntheticSpec(tus1, [lidar1], truth={**friction1, "columns.main.initial.displacement": "-51.3 mm"},
+                      set={"columns.main.initial.displacement": "-50 mm"}, t_end=30, rate=100, jitter=1e-3,
+                      seed=12, name="calib_tus1_run2", notes="TUS1 free oscillation, released from about -50 mm"),
+        SyntheticSpec(tus12, [p_tank, lidar12], truth={**truth12, "columns.main.friction.dry_force": "0.5 N"},
+                      t_end=15, rate=100, jitter=1e-3, seed=21, name="calib_tus12a_run1",
+                      notes="TUS12a depressurisation through the discharge orifice (dry friction 0.5 N)"),
+        SyntheticSpec(tus12, [p_tank, lidar12], truth={**truth12, "columns.main.friction.dry_force": "1 N"},
+                      t_end=15, rate=100, jitter=1e-3, seed=22, name="calib_tus12a_dry1",
+                      notes="TUS12a depressurisation through the discharge orifice (dry friction 1 N)"),
+    ]
+
+
+def make_examples(out_dir: str | Path, models_dir: str | Path) -> list[Path]:
+    paths = []
+    for spec in example_specs(Path(models_dir)):
+        t, cols, meta = generate(spec)
+        paths.append(write_record(t, cols, meta, Path(out_dir) / f"{spec.name}.csv"))
+    return paths
+
+
+if __name__ == "__main__":  # pragma: no cover
+    root = Path(__file__).resolve().parents[2]
+    for path in make_examples(root / "tests" / "data", root / "models"):
+        print(path)

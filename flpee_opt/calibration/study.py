@@ -1,0 +1,308 @@
+"""Calibration studies: a YAML file that names the engine, the records, the channels to fit and the free
+parameters; :func:`run_study` fits them and writes the result folder.
+
+Study file (paths relative to the study file; numbers may carry units)::
+
+    name: tus12a_dry_cd
+    engine: ../models/rigs/tus12a_tank_u.yaml
+    set: {}                                  # overrides for every record (optional)
+    records:
+      - file: ../tests/data/calib_tus12a_run1.csv      # + calib_tus12a_run1.yaml (metadata)
+        preprocess:
+          - remove_offset: {channel: p_tank, window: [12 s, 15 s], value: 0 kPa}
+        initial: model                       # model | free | [main.x, main.v, ...]
+        set: {}                              # extra overrides for this record
+      - synthetic: {...}                     # or a record generated on the fly (calibration.synthetic)
+        name: run_b
+    channels:
+      p_tank: {}
+      lidar: {offset: estimate, float_sink: estimate, weight: 1}
+    parameters:
+      columns.main.friction.dry_force: {initial: 0.8 N, lower: 0 N, upper: 5 N}
+      valves.discharge.discharge_coefficient: {initial: 0.5, lower: 0.05, upper: 1}
+      columns.main.initial.displacement: {initial: -190 mm, lower: -300 mm, upper: 0 mm, per_record: true}
+    estimator: {interval: 0.1 s, integrator: auto, velocity_width: 1e-4 m/s, verbose: false}
+
+Result folder: ``calibration.json`` (estimates, standard errors, correlation, residual statistics, solver,
+warnings), ``calibrated.yaml`` (an overlay of the fitted shared parameters for ``flpee simulate --params``;
+written only when the parameters are identifiable), ``fit_<record>.png`` (measured solid, model dashed,
+residuals) and ``fit_<record>.csv``.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from ..config import ModelError, load_model, parameter_table
+from ..units import UnitError, to_si, ureg
+from .estimator import (
+    CalibrationError,
+    CalibrationResult,
+    ChannelFit,
+    EstimatorOptions,
+    FreeParameter,
+    RecordFit,
+    fit,
+)
+from .records import RecordError, load_record
+from .synthetic import spec_from_dict, synthetic_record
+
+
+class StudyError(ValueError):
+    """The study file is invalid."""
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class RecordEntry(_Strict):
+    file: str | None = None
+    metadata: str | None = None
+    synthetic: dict[str, Any] | None = None
+    name: str | None = None
+    preprocess: list[dict[str, Any]] = Field(default_factory=list)
+    initial: Literal["model", "free"] | list[str] = "model"
+    set: dict[str, Any] = Field(default_factory=dict)
+
+    @model_validator(mode="after")
+    def _source(self) -> "RecordEntry":
+        if (self.file is None) == (self.synthetic is None):
+            raise ValueError("a record needs exactly one of 'file' (a CSV with its YAML metadata) or 'synthetic'")
+        return self
+
+
+class ChannelEntry(_Strict):
+    weight: float = Field(default=1.0, gt=0)
+    offset: Literal["estimate", "none"] | float | str = "none"
+    float_sink: Literal["estimate", "none"] | float | str = "none"
+
+
+class ParameterEntry(_Strict):
+    initial: float | str  # 'record': each record's own value (per-record parameters)
+    lower: float | str | None = None
+    upper: float | str | None = None
+    scale: float | str | None = None
+    per_record: bool = False
+
+
+class EstimatorEntry(_Strict):
+    method: str = "multiple_shooting"
+    interval: float | str = 0.1
+    integrator: str = "rk4"
+    substeps: int | Literal["auto"] = "auto"
+    velocity_width: float | str = 1e-4
+    continuation: bool | list[float] = True
+    stick_schedule: bool = True
+    max_iter: int = 300
+    tol: float = 1e-6
+    verbose: bool = False
+    threads: int = 2
+    check_model_error: bool = True
+
+
+class StudyModel(_Strict):
+    name: str
+    description: str = ""
+    engine: str
+    set: dict[str, Any] = Field(default_factory=dict)
+    records: list[RecordEntry]
+    channels: dict[str, ChannelEntry | None]
+    parameters: dict[str, ParameterEntry]
+    estimator: EstimatorEntry = EstimatorEntry()
+    plots: bool = True
+
+
+def load_study(path: str | Path) -> tuple[StudyModel, Path]:
+    path = Path(path)
+    if not path.exists():
+        raise StudyError(f"study file {str(path)!r} does not exist")
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise StudyError(f"{path}: not valid YAML: {exc}") from None
+    if not isinstance(raw, dict):
+        raise StudyError(f"{path}: the top level must be a mapping")
+    try:
+        return StudyModel.model_validate(raw), path.parent.resolve()
+    except ValidationError as exc:
+        lines = [f"invalid study {path}:"]
+        for err in exc.errors():
+            loc = ".".join(str(x) for x in err["loc"])
+            msg = err["msg"].removeprefix("Value error, ")
+            if err["type"] == "extra_forbidden":
+                msg = "unknown key (check the spelling)"
+            elif err["type"] == "missing":
+                msg = "required field is missing"
+            lines.append(f"  - {loc}: {msg}")
+        raise StudyError("\n".join(lines)) from None
+
+
+def _si(value: Any, dimension: str, what: str) -> float:
+    try:
+        return to_si(value, dimension) if isinstance(value, str) else float(value)
+    except UnitError as exc:
+        raise StudyError(f"{what}: {exc}") from None
+
+
+def build_problem(study: StudyModel, base: Path) -> dict[str, Any]:
+    """Records, channels, parameters and options of a study (records loaded and preprocessed)."""
+    engine_path = (base / study.engine).resolve()
+    try:
+        config = load_model(engine_path, study.set or None)
+    except ModelError as exc:
+        raise StudyError(str(exc)) from None
+    infos = {info.path: info for info in parameter_table(config)}
+    records = []
+    for k, entry in enumerate(study.records):
+        if entry.file is not None:
+            csv = (base / entry.file).resolve()
+            meta = (base / entry.metadata).resolve() if entry.metadata else None
+            rec = load_record(csv, meta)
+        else:
+            data = dict(entry.synthetic)
+            data.setdefault("engine", str(engine_path))
+            data.setdefault("name", entry.name or f"synthetic_{k + 1}")
+            try:
+                spec = spec_from_dict(data, base)
+            except (ValueError, TypeError) as exc:
+                raise StudyError(f"records[{k}].synthetic: {exc}") from None
+            rec = synthetic_record(spec)
+        if entry.name:
+            from dataclasses import replace
+
+            rec = replace(rec, name=entry.name)
+        rec = rec.apply(entry.preprocess)
+        records.append(RecordFit(rec, initial=entry.initial, set=dict(entry.set)))
+    channels = []
+    for name, ch in study.channels.items():
+        ch = ch or ChannelEntry()
+        offset = ch.offset
+        if isinstance(offset, str) and offset not in ("estimate", "none"):
+            raise StudyError(f"channels.{name}.offset: use 'estimate', 'none' or a number in SI units (got {offset!r})")
+        fs = ch.float_sink
+        if isinstance(fs, str) and fs not in ("estimate", "none"):
+            try:
+                fs = float(ureg.Quantity(fs).to("s^2").magnitude)
+            except Exception:
+                raise StudyError(f"channels.{name}.float_sink: use 'estimate', 'none' or a gain in s^2 (got {fs!r})") from None
+        channels.append(ChannelFit(name, weight=ch.weight, offset=offset, float_sink=fs))
+    params = []
+    for path, pe in study.parameters.items():
+        if path not in infos:
+            close = [n for n in infos if path.split(".")[-1] in n][:8]
+            raise StudyError(f"parameters: unknown parameter {path!r}" + (f" (similar: {close})" if close else "")
+                             + "; `flpee check ENGINE` lists every parameter path")
+        dim = infos[path].dimension
+        params.append(FreeParameter(
+            path=path, initial=None if pe.initial == "record" else _si(pe.initial, dim, f"parameters.{path}.initial"),
+            lower=-math.inf if pe.lower is None else _si(pe.lower, dim, f"parameters.{path}.lower"),
+            upper=math.inf if pe.upper is None else _si(pe.upper, dim, f"parameters.{path}.upper"),
+            scale=None if pe.scale is None else _si(pe.scale, dim, f"parameters.{path}.scale"),
+            per_record=pe.per_record))
+    est = study.estimator
+    options = EstimatorOptions(
+        method=est.method, interval=_si(est.interval, "time", "estimator.interval"), integrator=est.integrator,
+        substeps=None if est.substeps == "auto" else int(est.substeps),
+        velocity_width=_si(est.velocity_width, "velocity", "estimator.velocity_width"),
+        continuation=est.continuation, stick_schedule=est.stick_schedule, max_iter=est.max_iter, tol=est.tol,
+        verbose=est.verbose, threads=est.threads, check_model_error=est.check_model_error)
+    return {"engine": engine_path, "records": records, "channels": channels, "parameters": params,
+            "options": options, "units": {p: infos[p].unit for p in infos}}
+
+
+def run_study(study_path: str | Path, out_dir: str | Path | None = None, verbose: bool | None = None
+              ) -> tuple[CalibrationResult, dict[str, Any]]:
+    """Load, fit and (with ``out_dir``) write a study.  Returns the result and the JSON summary."""
+    study, base = load_study(study_path)
+    problem = build_problem(study, base)
+    if verbose is not None:
+        problem["options"].verbose = verbose
+    result = fit(problem["engine"], problem["records"], problem["channels"], problem["parameters"],
+                 problem["options"], study.set or None)
+    summary = summarise(study, problem, result, Path(study_path))
+    if out_dir is not None:
+        write_results(Path(out_dir), study, problem, result, summary)
+    return result, summary
+
+
+def summarise(study: StudyModel, problem: dict[str, Any], result: CalibrationResult, study_path: Path) -> dict[str, Any]:
+    data = result.to_dict()
+    records = []
+    truth: dict[str, Any] = {}
+    for rf in problem["records"]:
+        rec = rf.record
+        records.append({"name": rec.name, "source": rec.source, "samples": len(rec.t),
+                        "span_s": [float(rec.t[0]), float(rec.t[-1])], "date": str(rec.meta.date or ""),
+                        "acquisition_rate": rec.meta.acquisition_rate, "notes": rec.meta.notes,
+                        "set": rec.meta.set, "initial": rf.initial, "preprocessing": list(rec.history),
+                        "warnings": list(rec.warnings),
+                        "channels": {k: {"quantity": c.quantity, "unit": c.unit, "noise_si": rec.noise.get(k),
+                                         "sensor": c.sensor} for k, c in rec.meta.channels.items()}})
+        syn = rec.meta.synthetic or {}
+        for path, value in (syn.get("truth_si") or {}).items():
+            if path in result.parameters:
+                entry = truth.setdefault(path, {"truth": value, "records": []})
+                entry["records"].append(rec.name)
+    for path, entry in truth.items():
+        est = result.parameters[path]
+        entry["error_over_std_error"] = (est["estimate"] - entry["truth"]) / est["std_error"]
+        entry["relative_error"] = (est["estimate"] - entry["truth"]) / entry["truth"] if entry["truth"] else None
+    out = {"study": study.name, "description": study.description, "study_file": str(study_path),
+           "engine": str(problem["engine"]), "date": _dt.datetime.now().isoformat(timespec="seconds"),
+           **data, "records": records}
+    if truth:
+        out["synthetic_truth"] = truth
+    return out
+
+
+def overlay_text(study: StudyModel, result: CalibrationResult, units: dict[str, str]) -> str:
+    """``calibrated.yaml``: the fitted shared parameters as an overlay for ``flpee simulate --params``."""
+    lines = [f"# calibrated parameters of study {study.name!r} ({_dt.date.today().isoformat()})",
+             "# use: flpee simulate ENGINE --params calibrated.yaml",
+             "# estimate +- standard error (Gauss-Newton covariance scaled by the residual variance)",
+             "parameters:"]
+    for path, e in result.parameters.items():
+        unit = units.get(path, "")
+        value = f"{e['estimate']:.8g} {unit}" if unit else f"{e['estimate']:.8g}"
+        lines.append(f"  {path}: {value}   # +- {e['std_error']:.3g}{' ' + unit if unit else ''} "
+                     f"(initial {e['initial']:.6g})")
+    return "\n".join(lines) + "\n"
+
+
+def write_results(out: Path, study: StudyModel, problem: dict[str, Any], result: CalibrationResult,
+                  summary: dict[str, Any]) -> None:
+    import pandas as pd
+
+    from ..results import write_json
+    from .plots import plot_record_fit
+
+    out.mkdir(parents=True, exist_ok=True)
+    files = ["calibration.json"]
+    overlay = out / "calibrated.yaml"
+    if result.identifiable:
+        overlay.write_text(overlay_text(study, result, problem["units"]))
+        files.append("calibrated.yaml")
+    elif overlay.exists():
+        overlay.unlink()
+    for fit_ in result.fits:
+        safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in fit_.name)
+        data = {"time_s": fit_.t}
+        for ch in fit_.data:
+            unit = fit_.units[ch]
+            data[f"{ch}.measured[{unit}]"] = fit_.data[ch]
+            data[f"{ch}.model[{unit}]"] = fit_.model[ch]
+            data[f"{ch}.residual[{unit}]"] = fit_.residual[ch]
+        pd.DataFrame(data).to_csv(out / f"fit_{safe}.csv", index=False, float_format="%.9g")
+        files.append(f"fit_{safe}.csv")
+        if study.plots:
+            plot_record_fit(fit_, out / f"fit_{safe}.png", title=f"{study.name}: {fit_.name}")
+            files.append(f"fit_{safe}.png")
+    summary["files"] = files
+    write_json(out / "calibration.json", summary)
