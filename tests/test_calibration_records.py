@@ -65,12 +65,15 @@ def test_non_monotonic_time_is_a_clear_error(tmp_path):
 
 
 def test_nan_is_a_clear_error_and_drop_nan_masks_it(tmp_path):
-    csv, meta = _copy_record(tmp_path)
+    csv, _ = _copy_record(tmp_path)
     df = pd.read_csv(csv)
     df.loc[500, "p_tank"] = np.nan
     df.to_csv(csv, index=False)
     with pytest.raises(RecordError, match=r"channel 'p_tank': 1 missing/NaN sample, first at row 502 .* 'drop_nan'"):
         load_record(csv)
+    rec = load_record(csv, allow_nan=True).apply([{"drop_nan": {}}])
+    assert rec.history[-1] == {"step": "drop_nan", "samples_masked": 1}
+    assert not rec.mask["p_tank"][500] and rec.mask["p_tank"].sum() == len(rec.t) - 1 and rec.mask["lidar"].all()
 
 
 def test_unit_mismatch_is_a_clear_error(tmp_path):

@@ -1,48 +1,42 @@
 """Least-squares estimation of model parameters from one or several records (CasADi + IPOPT).
 
-Formulation
------------
-*Model.*  The Engine's right-hand side with the dry-friction direction replaced by a smoothed sign of
-the velocity (``Engine.smooth_modes``) of width ``velocity_width`` (default 1e-5 m/s), controlled valves
-held in their ``initially_open`` state (the calibration rigs have none).  Synthetic records are made by
-the event-driven simulator with exact stick-slip; the smoothed model differs from it mainly while a
-column is stuck (it creeps at ``v ~ w f / sqrt(F^2 - f^2)``) and at turning points.  With w = 1e-5 m/s
-the difference is < 0.15 sigma RMS on the shipped rigs; it is measured after every fit (``model_error``:
-the event-driven simulation at the estimates against the estimator's trajectory) and a warning is
-raised when it is not small against the sensor noise.
+The fit runs in two layers (details and measured figures in docs/calibration.md):
 
-*Discretisation: multiple shooting.*  The samples of a record (plus filler points across gaps) form the
-integration grid; every ``interval`` seconds (default 0.1 s, i.e. M = 10 samples at 100 Hz) a shooting
-node holds the full scaled state as an unknown.  Between grid points a fixed-step integrator advances
-the state: ``rk4`` (classical Runge-Kutta, explicit; the substeps are chosen from the stiffness of the
-smoothed friction, |lambda| h <= 2.5) or ``ros2`` (2-stage L-stable Rosenbrock method of Verwer et al.
-1999, linearly implicit with the exact Jacobian: robust against the stiffness of a stuck column).  The
-grid points hit the sample instants exactly, so jittered time stamps need no interpolation.  Continuity
-at the nodes is an equality constraint.
+1. **A smooth NLP by multiple shooting** (CasADi, IPOPT) on the Engine with the dry-friction direction
+   replaced by a smoothed sign of the velocity (``Engine.smooth_modes``, width w), controlled valves held
+   in their ``initially_open`` state (the calibration rigs have none).  The samples of a record (plus
+   filler points across gaps) form the integration grid, so jittered time stamps are hit exactly; every
+   ``interval`` (0.1 s) a shooting node holds the scaled state as an unknown; between grid points
+   classical RK4 with substeps chosen from the model's stiffness (|lambda| h <= 2.5) advances the state
+   (``ros3p``/``ros2`` linearly-implicit Rosenbrock methods are available for stiff models without dry
+   friction: at a friction reversal they see the stiff Jacobian of the smoothed sign and over-damp).
+   Unknowns: shared parameters (any numeric parameter of the engine, by dotted path), per-record
+   parameters (e.g. ``columns.main.initial.displacement``), free initial states, per-record sensor offsets,
+   per-channel float-sink gains (:mod:`.measurement`) and the node states.  Objective ``0.5 sum r^2``, with
+   ``r = sqrt(weight) (y - y_model) / sigma`` (weights from the sensor noise); the residuals are lifted as
+   variables so that IPOPT gets the exact Gauss-Newton Hessian ``diag(0, I)`` and one Jacobian per iteration.
+   Stages: a continuation at w = 1e-3 m/s (columns frozen, via the Engine's ``stuck`` modes, where the data
+   show them at rest), then the final width (1e-4 m/s) with the columns frozen where the event-driven
+   simulation at the current estimate is stuck; the better of the two estimates (exact-model objective) is
+   kept.  Initial nodes: the event-driven simulation at the initial guesses, the directly measured states
+   (level, velocity) from the smoothed data, the others moved towards the measured outputs.
+2. **Gauss-Newton on the exact model**: the residuals of the event-driven simulator (exact stick-slip,
+   exact events) with finite-difference sensitivities, projected on the bounds, with a backtracking line
+   search, until the steps are below 1 % of the standard errors.  This removes the smoothing's bias (a stuck
+   column creeps at ``v ~ w f / sqrt(F^2 - f^2)``; slow turning points are rounded), which is not negligible
+   against the standard errors of a long, precise record.
 
-*Unknowns.*  Shared parameters (any numeric parameter of the engine, chosen by dotted path), per-record
-parameters (e.g. initial conditions ``columns.main.initial.displacement``), per-record initial states
-declared free, per-record sensor offsets and per-channel float-sink gains (:mod:`.measurement`), and the
-node states.  Parameters are scaled to order one by their initial guesses.
-
-*Objective.*  ``0.5 sum r^2`` with ``r = sqrt(weight) (y - y_model) / sigma``: the residuals are
-normalised by the sensor noise of their channel.  The residuals are lifted as extra variables
-(``r_var = r(w)`` as constraints) and IPOPT gets the constant Gauss-Newton Hessian ``diag(0, I)``:
-every iteration evaluates the Jacobian once, and no second derivatives of the integrator are needed.
-A continuation in the smoothing width (1e-3 m/s first, then the final width) avoids the local minima
-of the nearly non-smooth problem.
-
-*Statistics.*  At the solution the node states are eliminated (condensing: ``S = dr/dq`` along the
-continuity constraints, q = all non-node unknowns); the covariance is ``s^2 (S^T S)^-1`` with the
-residual variance ``s^2 = sum r^2 / (n - n_q)`` (Gauss-Newton covariance scaled by the residual
-variance).  Reported: estimates, standard errors, correlation matrix, residual RMS per channel, the
-Ljung-Box whiteness test of the residuals, and warnings for unidentifiable setups (near-singular
-information matrix, |correlation| > 0.95, relative standard error > 50 %, estimates on a bound) and for
-non-white residuals (IPOPT converging is not the same as a good fit).
+*Statistics* (of the exact model at the estimate): covariance ``s^2 (S^T S)^-1`` with the residual variance
+``s^2 = sum r^2 / (n - n_q)`` (Gauss-Newton covariance scaled by the residual variance), correlation matrix,
+residual RMS per channel, Ljung-Box whiteness test, the smoothed model's error against the exact one, and
+warnings for unidentifiable setups (near-singular normalised information matrix, |correlation| > 0.95,
+relative standard error > 50 %, estimate on a bound) and for non-white residuals (IPOPT converging is not the
+same as a good fit).
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from dataclasses import dataclass, field
@@ -258,6 +252,7 @@ class Estimator:
         self.nc = len(config.columns)
         self.state_names = [s.name for s in engine.states]
         self.records_in = records
+        self.setup_warnings: list[str] = []
         self.channels_in = channels
         self.parameters = parameters
         self._check_parameters()
@@ -354,7 +349,9 @@ class Estimator:
             rec = rf.record
             items = list(self.sets.items()) + rec.overrides() + list(rf.set.items())
             if rec.engine_path is not None and rec.engine_path.resolve() != self.engine_path.resolve():
-                rec = rec  # a different rig file: its overrides still apply to the study's engine
+                self.setup_warnings.append(
+                    f"record {rec.name!r} names the engine {rec.engine_path.name!r} in its metadata, but the fit uses "
+                    f"{self.engine_path.name!r} (the record's overrides are applied to the latter)")
             try:
                 cfg = load_model(self.engine_path, dict(items) if items else None)
             except ModelError as exc:
@@ -379,17 +376,17 @@ class Estimator:
             # grid = sample times + fillers across gaps wider than 1.5 dt (and from t = 0 to the first sample)
             tt = np.concatenate([[t_start], t]) if t[0] > t_start + 1e-12 else t
             pts = [tt[:1]]
-            for a, b in zip(tt[:-1], tt[1:]):
+            for a, b in itertools.pairwise(tt):
                 if b - a > 1.5 * dt_nom:
-                    k = int(math.ceil((b - a) / dt_nom))
+                    k = math.ceil((b - a) / dt_nom)
                     pts.append(np.linspace(a, b, k + 1)[1:])
                 else:
                     pts.append(np.array([b]))
             grid = np.concatenate(pts)
             idx_of_sample = np.searchsorted(grid, t)
             steps = np.diff(grid)
-            m = max(1, int(round(opts.interval / dt_nom)))
-            n_nodes = int(math.ceil(len(steps) / m))
+            m = max(1, round(opts.interval / dt_nom))
+            n_nodes = math.ceil(len(steps) / m)
             padded = np.zeros(n_nodes * m)
             padded[: len(steps)] = steps
             chans = []
@@ -537,8 +534,8 @@ class Estimator:
         off_k = {info: k for k, (kind, info) in enumerate(layout) if kind == "offset"}
         float_k = {info: k for k, (kind, info) in enumerate(layout) if kind == "float"}
         x0_k = {info: k for k, (kind, info) in enumerate(layout) if kind == "x0"}
-        self._ctx = dict(nx=nx, nv=nv, nc=nc, q=q, W=W, P=P, nq=nq, shared_k=shared_k, per_k=per_k, off_k=off_k,
-                         float_k=float_k, x0_k=x0_k)
+        self._ctx = {"nx": nx, "nc": nc, "q": q, "W": W, "P": P, "nq": nq, "shared_k": shared_k, "per_k": per_k,
+                     "off_k": off_k, "float_k": float_k, "x0_k": x0_k}
         self._nlps: dict[int, dict[str, Any]] = {}
         self._activate(self.substeps)
         nW = W.numel()
@@ -570,10 +567,9 @@ class Estimator:
     def _assemble(self, nsub: int) -> None:
         opts, eng = self.options, self.engine
         c = self._ctx
-        nx, nv, nc, q, W, P, nq = c["nx"], c["nv"], c["nc"], c["q"], c["W"], c["P"], c["nq"]
+        nx, nc, q, W, P, nq = c["nx"], c["nc"], c["q"], c["W"], c["P"], c["nq"]
         shared_k, per_k, off_k, float_k, x0_k = c["shared_k"], c["per_k"], c["off_k"], c["float_k"], c["x0_k"]
-        x, p, w, vo, st = self._sym
-        nc = self.nc
+        x, p, w, vo, _ = self._sym
         dts = ca.SX.sym("dts", self.M)
         sts = ca.SX.sym("sts", nc, self.M)
         xk = x
@@ -667,7 +663,7 @@ class Estimator:
         nlp = {"x": V, "p": P, "f": 0.5 * ca.sumsqr(Rv), "g": G}
         self.solver = ca.nlpsol("calibration", "ipopt", nlp,
                                 {"hess_lag": hess_fn, "ipopt": ipopt, "print_time": bool(opts.verbose)})
-        loose = dict(ipopt, tol=1e-3, acceptable_tol=1e-2, acceptable_iter=3, max_iter=min(opts.max_iter, 80))
+        loose = dict(ipopt, tol=1e-3, acceptable_tol=1e-2, acceptable_iter=3, max_iter=min(opts.max_iter, 50))
         self.solver_loose = ca.nlpsol("calibration_warmstart", "ipopt", nlp,
                                       {"hess_lag": hess_fn, "ipopt": loose, "print_time": bool(opts.verbose)})
         self.n_gaps = Gexpr.numel()
@@ -687,7 +683,7 @@ class Estimator:
 
     def _positive_state(self, s: int) -> bool:
         name = self.state_names[s]
-        return name.endswith(".m") or name.endswith(".T")
+        return name.endswith((".m", ".T"))
 
     def _guess_simulations(self) -> list[tuple[np.ndarray, np.ndarray]]:
         """Event-driven simulation of every record at the initial guesses: (times, scaled states)."""
@@ -750,17 +746,13 @@ class Estimator:
     def initial_guess(self) -> np.ndarray:
         """Node states from the event-driven simulation at the initial guesses; states that a channel measures
         directly (a level or position, and its derivative the velocity) are taken from the smoothed data."""
-        from scipy.signal import savgol_filter
-
-        from scipy.signal import savgol_coeffs
+        from scipy.signal import savgol_coeffs, savgol_filter
 
         nx = self.nx
         w0 = np.zeros(self.W.numel())
         w0[: self.nq] = self.q_init
         self._data_sched = []
-        self._has_level = []
         for r, rd in enumerate(self.rdata):
-            self._has_level.append(np.zeros(self.nc, dtype=bool))
             sched = np.zeros((self.nc, rd.n_nodes * self.M))
             steps = rd.dts.ravel(order="F")
             mid = rd.grid[0] + np.concatenate([[0.0], np.cumsum(steps)[:-1]]) + 0.5 * steps
@@ -787,7 +779,7 @@ class Estimator:
                 if len(tk) < 15:
                     continue
                 dt = float(np.median(np.diff(tk)))
-                win = max(7, int(round(0.15 / dt)) | 1)
+                win = max(7, round(0.15 / dt) | 1)
                 win = min(win, (len(tk) // 2) * 2 - 1)
                 ys = savgol_filter(y, win, 3)
                 nodes[:, i] = (np.interp(node_t, tk, ys) - beta) / alpha
@@ -806,7 +798,6 @@ class Estimator:
                     cols = [c.name for c in self.engine.config.columns]
                     if vname.endswith(".v") and vname[:-2] in cols:
                         c = cols.index(vname[:-2])
-                        self._has_level[-1][c] = True
                         sd = sigma * float(np.linalg.norm(savgol_coeffs(win, 3, deriv=1, delta=dt)))
                         still = np.abs(yd) < 1.0 * sd
                         k = 0
@@ -1039,26 +1030,33 @@ class Estimator:
         self._activate(self.substeps)
         schedules = None
         sched_info: dict[str, Any] = {"used": use_schedule}
-        if use_schedule:
-            # one fit at the final width with the columns frozen where the event-driven simulation at the current
-            # estimate is stuck (shrunk by STICK_MARGIN); if it fails, the exact refinement starts from the
-            # continuation result
-            try:
+        w_prev = w.copy() if widths else None
+        try:
+            if use_schedule:
+                # the final width with the columns frozen where the event-driven simulation at the current estimate
+                # is stuck (shrunk by STICK_MARGIN)
                 sims = [self._simulate(w, r) for r in range(len(self.rdata))]
                 self._sims = (w.copy(), sims)
                 schedules = [self._schedule(r, sims[r]) for r in range(len(self.rdata))]
                 sched_info["stuck_steps"] = int(sum(a.sum() for a in schedules))
-                w = self._ipopt(w, self._pvec(opts.velocity_width, schedules), "stick schedule", stages, iters)
-            except (SimulationError, CalibrationError) as exc:
-                sched_info["failed"] = str(exc)
-                schedules = None
-        else:
+            # after a continuation this stage only needs to bring the estimate close: the exact-model refinement
+            # finishes the job, so its iterations are capped (loose) and the better of the two estimates is kept
+            w = self._ipopt(w, self._pvec(opts.velocity_width, schedules), "final width", stages, iters,
+                            loose=w_prev is not None)
+        except (SimulationError, CalibrationError) as exc:
+            if w_prev is None:
+                raise
+            sched_info["failed"] = str(exc)
+        if w_prev is not None and not np.array_equal(w_prev, w):
             try:
-                w = self._ipopt(w, self._pvec(opts.velocity_width), "final", stages, iters)
-            except CalibrationError as exc:
-                if not widths:
-                    raise
-                sched_info["failed"] = str(exc)
+                c_new = float(np.sum(self._exact_eval(w)["r"] ** 2))
+                c_old = float(np.sum(self._exact_eval(w_prev)["r"] ** 2))
+                if c_old < c_new:
+                    sched_info["kept"] = "continuation estimate (lower exact-model objective)"
+                    w = w_prev
+                    self._status = stages[-2]["status"]
+            except SimulationError:
+                pass
         pv = self._pvec(opts.velocity_width, schedules)
         self._last_schedules = schedules
         solve_time = time.perf_counter() - wall0
@@ -1113,7 +1111,7 @@ class Estimator:
         np.fill_diagonal(corr, 1.0)
         est = q * self.q_scale
         se = std_scaled * self.q_scale
-        warnings: list[str] = []
+        warnings: list[str] = list(self.setup_warnings)
         identifiable = True
 
         def label(k: int) -> str:

@@ -8,8 +8,8 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
 _DISPLAY = {"m": (1e3, "mm"), "Pa": (1e-3, "kPa"), "K": (1.0, "K"), "m/s": (1e3, "mm/s")}
 

@@ -40,7 +40,7 @@ from __future__ import annotations
 import copy
 import datetime as _dt
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -73,7 +73,7 @@ class Measures(_Strict):
     reference: Literal["absolute", "gauge"] = "absolute"
 
     @model_validator(mode="after")
-    def _one_target(self) -> "Measures":
+    def _one_target(self) -> Measures:
         given = [k for k in ("output", "branch", "column", "chamber") if getattr(self, k) is not None]
         if len(given) != 1:
             raise ValueError("give exactly one of 'output', 'branch', 'column' or 'chamber' "
@@ -178,7 +178,7 @@ def unit_factor(unit: str, dimension: str, what: str = "") -> tuple[float, float
         q = ureg.Quantity(1.0, unit)
         scale = q.to(target).magnitude if target else q.to("dimensionless").magnitude
         return float(scale), 0.0
-    except Exception as exc:  # pint raises several error types
+    except Exception as exc:  # noqa: BLE001 - pint raises several error types
         kind = type(exc).__name__
         if "Dimensionality" in kind:
             raise RecordError(f"{what}unit mismatch: {unit!r} is not a {dimension} "
@@ -296,10 +296,10 @@ class Record:
         return items
 
     # ---- preprocessing ------------------------------------------------------------------------------
-    def _step(self, entry: dict[str, Any], **changes: Any) -> "Record":
+    def _step(self, entry: dict[str, Any], **changes: Any) -> Record:
         return replace(self, history=self.history + (entry,), **changes)
 
-    def trim(self, start: float | None = None, end: float | None = None, rebase: bool = False) -> "Record":
+    def trim(self, start: float | None = None, end: float | None = None, rebase: bool = False) -> Record:
         """Keep samples with start <= t <= end (s); ``rebase`` shifts time so that the first kept sample is 0."""
         lo = -math.inf if start is None else float(start)
         hi = math.inf if end is None else float(end)
@@ -314,12 +314,12 @@ class Record:
                           t=t - shift, values={k: v[keep] for k, v in self.values.items()},
                           mask={k: m[keep] for k, m in self.mask.items()})
 
-    def resample(self, rate: float) -> "Record":
+    def resample(self, rate: float) -> Record:
         """Linear interpolation onto a uniform grid at ``rate`` (Hz) within the record's span.  Masked samples
         are not used; a new sample is masked if it falls between masked samples.  The noise of the
         interpolated values is no longer independent when ``rate`` exceeds the original rate."""
         dt = 1.0 / float(rate)
-        n = int(math.floor((self.t[-1] - self.t[0]) / dt + 1e-9)) + 1
+        n = math.floor((self.t[-1] - self.t[0]) / dt + 1e-9) + 1
         t_new = self.t[0] + dt * np.arange(n)
         values, mask = {}, {}
         for k, v in self.values.items():
@@ -329,12 +329,12 @@ class Record:
             mask[k] = near > 0.999
         warn = ()
         if dt < 0.9 * self.sample_period:
-            warn = (f"{self.name}: resampled at {rate:g} Hz, above the original rate: neighbouring samples are "
-                    "correlated and the standard errors are optimistic",)
+            warn = ((f"{self.name}: resampled at {rate:g} Hz, above the original rate: neighbouring samples are "
+                     "correlated and the standard errors are optimistic"),)
         return self._step({"step": "resample", "rate_hz": float(rate), "samples_before": len(self.t),
                            "samples_after": n}, t=t_new, values=values, mask=mask, warnings=self.warnings + warn)
 
-    def decimate(self, factor: int) -> "Record":
+    def decimate(self, factor: int) -> Record:
         """Keep every ``factor``-th sample (no filtering: the noise stays white)."""
         factor = int(factor)
         sel = slice(None, None, factor)
@@ -343,7 +343,7 @@ class Record:
                           values={k: v[sel] for k, v in self.values.items()},
                           mask={k: m[sel] for k, m in self.mask.items()})
 
-    def lowpass(self, cutoff: float, order: int = 4, channels: list[str] | None = None) -> "Record":
+    def lowpass(self, cutoff: float, order: int = 4, channels: list[str] | None = None) -> Record:
         """Zero-phase Butterworth low-pass (``cutoff`` in Hz).  Needs near-uniform sampling.  The filtered noise
         is coloured: the residuals will not be white and the standard errors are optimistic; the noise level
         used for the weights is scaled by the filter's noise gain."""
@@ -366,13 +366,13 @@ class Record:
                                   "them first")
             values[k] = sosfiltfilt(sos, v)
             noise[k] = self.noise[k] * gain
-        warn = (f"{self.name}: low-pass filtered ({cutoff:g} Hz): filtered noise is coloured, standard errors "
-                "are optimistic",)
+        warn = ((f"{self.name}: low-pass filtered ({cutoff:g} Hz): filtered noise is coloured, standard errors "
+                 "are optimistic"),)
         return self._step({"step": "lowpass", "cutoff_hz": float(cutoff), "order": order, "channels": targets,
                            "noise_gain": gain, "relative_time_jitter": jitter},
                           values=values, noise=noise, warnings=self.warnings + warn)
 
-    def remove_offset(self, channel: str, start: float, end: float, value: float = 0.0) -> "Record":
+    def remove_offset(self, channel: str, start: float, end: float, value: float = 0.0) -> Record:
         """Subtract a constant from ``channel`` so that its mean over [start, end] (s) equals ``value`` (SI):
         for a window where the true value is known (e.g. a gauge pressure of 0 once the tank is empty)."""
         self._need(channel)
@@ -387,7 +387,7 @@ class Record:
                            "reference_value_si": value, "offset_removed_si": offset,
                            "offset_std_error_si": std_err, "samples": int(sel.sum())}, values=values)
 
-    def exclude(self, start: float, end: float, channels: list[str] | None = None, reason: str = "") -> "Record":
+    def exclude(self, start: float, end: float, channels: list[str] | None = None, reason: str = "") -> Record:
         """Mask the samples in [start, end] (s) of some or all channels (kept in the data, not fitted)."""
         targets = channels or list(self.values)
         mask = dict(self.mask)
@@ -400,13 +400,13 @@ class Record:
         return self._step({"step": "exclude", "window_s": [start, end], "channels": targets, "reason": reason,
                            "samples_masked": n}, mask=mask)
 
-    def drop_nan(self) -> "Record":
+    def drop_nan(self) -> Record:
         """Mask non-finite samples (explicit: by default non-finite samples are an error at load time)."""
         mask = {k: self.mask[k] & np.isfinite(v) for k, v in self.values.items()}
         n = int(sum((~np.isfinite(v)).sum() for v in self.values.values()))
         return self._step({"step": "drop_nan", "samples_masked": n}, mask=mask)
 
-    def apply(self, steps: list[dict[str, Any]] | None) -> "Record":
+    def apply(self, steps: list[dict[str, Any]] | None) -> Record:
         """Apply preprocessing steps given as ``[{trim: {start: 1, end: 30}}, {lowpass: {cutoff: 10}}, ...]``;
         values may carry units (``"2 s"``, ``"0 kPa"``)."""
         rec = self
@@ -484,11 +484,13 @@ def load_metadata(path: str | Path) -> RecordMeta:
         raise RecordError("\n".join(lines)) from None
 
 
-def load_record(csv_path: str | Path, meta_path: str | Path | None = None, engine=None) -> Record:
+def load_record(csv_path: str | Path, meta_path: str | Path | None = None, engine=None,
+                allow_nan: bool = False) -> Record:
     """Read and validate a record.  ``meta_path`` defaults to the CSV path with suffix ``.yaml``.
 
     With ``engine`` (an :class:`~flpee_opt.model.Engine`) every channel is also resolved against the model
-    outputs.  Errors (:class:`RecordError`) name the file and the channel: missing time column or channel
+    outputs.  ``allow_nan`` keeps missing samples as NaN (to be masked by the ``drop_nan`` step) instead of
+    failing.  Errors (:class:`RecordError`) name the file and the channel: missing time column or channel
     columns, non-numeric entries, NaNs, non-monotonic or repeated times, unit mismatches, unknown outputs.
     """
     import pandas as pd
@@ -500,7 +502,7 @@ def load_record(csv_path: str | Path, meta_path: str | Path | None = None, engin
         raise RecordError(f"record data {str(csv_path)!r} does not exist")
     try:
         df = pd.read_csv(csv_path, comment="#")
-    except Exception as exc:
+    except Exception as exc:  # noqa: BLE001 - any parser error is reported with the file name
         raise RecordError(f"{csv_path}: cannot read as CSV: {exc}") from None
     df.columns = [str(c).strip() for c in df.columns]
     src = str(csv_path)
@@ -540,11 +542,11 @@ def load_record(csv_path: str | Path, meta_path: str | Path | None = None, engin
         if nonnum.any():
             k = int(np.argmax(nonnum.to_numpy()))
             raise RecordError(f"{where}non-numeric entry {df[col].iloc[k]!r} at row {k + 2}")
-        if not np.all(np.isfinite(v)):
+        if not allow_nan and not np.all(np.isfinite(v)):
             bad = np.where(~np.isfinite(v))[0]
             raise RecordError(f"{where}{len(bad)} missing/NaN sample{'s' if len(bad) > 1 else ''}, first at row "
-                              f"{bad[0] + 2} (t = {t[bad[0]]:.6g} s); repair the file, or add the preprocessing step "
-                              "'drop_nan' (masks them) if they are known dropouts")
+                              f"{bad[0] + 2} (t = {t[bad[0]]:.6g} s); repair the file, or list the preprocessing step "
+                              "'drop_nan' for this record (it masks them) if they are known dropouts")
         scale, shift = unit_factor(ch.unit, ch.quantity, where)
         cal = ch.calibration
         try:

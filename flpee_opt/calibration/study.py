@@ -42,7 +42,6 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from ..config import ModelError, load_model, parameter_table
 from ..units import UnitError, to_si, ureg
 from .estimator import (
-    CalibrationError,
     CalibrationResult,
     ChannelFit,
     EstimatorOptions,
@@ -50,7 +49,7 @@ from .estimator import (
     RecordFit,
     fit,
 )
-from .records import RecordError, load_record
+from .records import load_record
 from .synthetic import spec_from_dict, synthetic_record
 
 
@@ -72,7 +71,7 @@ class RecordEntry(_Strict):
     set: dict[str, Any] = Field(default_factory=dict)
 
     @model_validator(mode="after")
-    def _source(self) -> "RecordEntry":
+    def _source(self) -> RecordEntry:
         if (self.file is None) == (self.synthetic is None):
             raise ValueError("a record needs exactly one of 'file' (a CSV with its YAML metadata) or 'synthetic'")
         return self
@@ -164,7 +163,7 @@ def build_problem(study: StudyModel, base: Path) -> dict[str, Any]:
         if entry.file is not None:
             csv = (base / entry.file).resolve()
             meta = (base / entry.metadata).resolve() if entry.metadata else None
-            rec = load_record(csv, meta)
+            rec = load_record(csv, meta, allow_nan=any("drop_nan" in step for step in entry.preprocess))
         else:
             data = dict(entry.synthetic)
             data.setdefault("engine", str(engine_path))
@@ -190,7 +189,7 @@ def build_problem(study: StudyModel, base: Path) -> dict[str, Any]:
         if isinstance(fs, str) and fs not in ("estimate", "none"):
             try:
                 fs = float(ureg.Quantity(fs).to("s^2").magnitude)
-            except Exception:
+            except Exception:  # noqa: BLE001 - pint raises several error types
                 raise StudyError(f"channels.{name}.float_sink: use 'estimate', 'none' or a gain in s^2 (got {fs!r})") from None
         channels.append(ChannelFit(name, weight=ch.weight, offset=offset, float_sink=fs))
     params = []

@@ -29,7 +29,6 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
-import yaml
 
 from ..config import load_model
 from ..model import build_engine
@@ -53,7 +52,7 @@ class SyntheticChannel:
     sensor: str = ""
 
     @classmethod
-    def from_dict(cls, name: str, data: dict[str, Any]) -> "SyntheticChannel":
+    def from_dict(cls, name: str, data: dict[str, Any]) -> SyntheticChannel:
         from .records import _difference_in_unit
 
         known = {"measures", "quantity", "unit", "noise", "offset", "float_sink", "sensor"}
@@ -99,7 +98,7 @@ def generate(spec: SyntheticSpec) -> tuple[np.ndarray, dict[str, np.ndarray], Re
     rng = np.random.default_rng(spec.seed)
     rate = float(spec.rate)
     dt = 1.0 / rate
-    n = int(math.floor(spec.t_end * rate + 1e-9)) + 1
+    n = math.floor(spec.t_end * rate + 1e-9) + 1
     t_nom = dt * np.arange(n)
     jitter = float(spec.jitter)
     if jitter > 0:
