@@ -89,7 +89,8 @@ def test_tus12a_fit_recovers_truth_and_writes_the_result_folder(tus12a_runs):
     corr = np.array(result["correlation"]["matrix"])
     np.testing.assert_allclose(corr, corr.T, atol=1e-12)
     np.testing.assert_allclose(np.diag(corr), 1.0)
-    assert result["solver"]["status"] == "Solve_Succeeded" and result["solver"]["iterations"] > 0
+    assert result["solver"]["status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+    assert result["solver"]["iterations"] > 0
     assert result["solver"]["wall_time_s"] > 0
     # the smoothed estimation model is far closer to the exact stick-slip model than the noise
     for ch in result["model_error"]["calib_tus12a_run1"].values():

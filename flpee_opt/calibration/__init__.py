@@ -39,7 +39,7 @@ def calibrate_command(study_path: str, out_dir: str, verbose: bool = False) -> i
     from ..config import ModelError
     from .study import StudyError, run_study
 
-    console = Console(soft_wrap=True)
+    console = Console(soft_wrap=True, width=None if sys.stdout.isatty() else 160)
     err = Console(stderr=True, soft_wrap=True)
     try:
         result, summary = run_study(study_path, out_dir, verbose=verbose)
@@ -53,6 +53,10 @@ def calibrate_command(study_path: str, out_dir: str, verbose: bool = False) -> i
     for path, e in result.parameters.items():
         table.add_row(path, f"{e['estimate']:.6g}", f"{e['std_error']:.3g}", f"{e['relative_std_error']:.2%}",
                       f"{e['initial']:.6g}", e["unit"])
+    for rec, entries in result.per_record.items():
+        for path, e in entries.items():
+            table.add_row(f"{path} @ {rec}", f"{e['estimate']:.6g}", f"{e['std_error']:.3g}",
+                          f"{e['relative_std_error']:.2%}", f"{e['initial']:.6g}", e["unit"])
     for name, e in result.nuisance.items():
         table.add_row(f"[dim]{name}[/dim]", f"{e['estimate']:.6g}", f"{e['std_error']:.3g}", "", "", e["unit"])
     console.print(table)

@@ -253,6 +253,11 @@ class Estimator:
         self.state_names = [s.name for s in engine.states]
         self.records_in = records
         self.setup_warnings: list[str] = []
+        if engine.controlled_valves:
+            self.setup_warnings.append(
+                f"the engine has controlled valves ({', '.join(v.name for v in engine.controlled_valves)}): the smooth "
+                "NLP holds them in their initial state, only the exact-model refinement switches them; calibrate on "
+                "rig configurations without valve events where possible")
         self.channels_in = channels
         self.parameters = parameters
         self._check_parameters()
@@ -908,7 +913,7 @@ class Estimator:
 
     def _simulate(self, w: np.ndarray, r: int, output_step: float | None = None):
         """Event-driven simulation (exact stick-slip) of record ``r`` at the unknowns ``w``, from its initial state."""
-        from ..simulate import Simulator
+        from ..simulate import SimulationError, Simulator
 
         rd = self.rdata[r]
         p = np.asarray(self.pfun(w))[:, r]
@@ -924,7 +929,10 @@ class Estimator:
         if sim is None:
             sim = self._simulator = Simulator(self.engine)
         sim.p = np.asarray(p, dtype=float)
-        return sim.run(t_end=float(rd.grid[-1] - rd.grid[0]), x0=x0, u0=u0, output_step=step)
+        res = sim.run(t_end=float(rd.grid[-1] - rd.grid[0]), x0=x0, u0=u0, output_step=step)
+        if res.status == "stopped":
+            raise SimulationError(f"record {rd.name!r}: {res.message}")
+        return res
 
     def _schedule(self, r: int, res) -> np.ndarray:
         """Stuck flags (nc x steps) of record ``r``: a step is stuck if its midpoint lies in a stuck interval of the

@@ -2,7 +2,8 @@
 
 The truth is simulated by the event-driven simulator (:mod:`flpee_opt.simulate`: exact stick-slip dry
 friction, exact events), on a fine output grid (0.5 ms), and interpolated linearly at the sample instants
-(interpolation error < 1e-7 m and < 0.1 Pa for the shipped rigs, far below any sensor noise).  On top of
+(interpolation error < 1e-7 m and < 0.1 Pa for the shipped rigs; the simulator's own integration error at
+its default tolerances is a few micrometres over 5 s, both far below any sensor noise).  On top of
 the model output the generator adds, per channel:
 
 * white Gaussian sensor noise of standard deviation ``noise``;
