@@ -145,6 +145,18 @@ def test_tus1_two_release_records_recover_dry_and_viscous_friction(tmp_path):
     assert abs(rho) < 0.95
 
 
+def test_record_cut_from_a_run_with_free_initial_state():
+    """A 15 s window cut out of the middle of a run: the state at its first sample is unknown (initial: free)."""
+    rec = load_record(DATA / "calib_tus1_run1.csv").trim(5.0, 20.0)
+    res = fit(TUS1, [RecordFit(rec, initial="free")], [ChannelFit("lidar", offset="estimate", float_sink="estimate")],
+              [FreeParameter(DRY, 0.05, 0, 1), FreeParameter(VISC, 0.3, 0, 5)], sets=dict(rec.overrides()))
+    truth = _truth("calib_tus1_run1")
+    for path in (DRY, VISC):
+        _assert_recovers(res.parameters[path], truth[path], path)
+    assert {"initial.calib_tus1_run1.main.x", "initial.calib_tus1_run1.main.v"} <= set(res.nuisance)
+    assert res.identifiable
+
+
 # --------------------------------------------------------------------------------------------------
 # honesty: unidentifiable setups, non-white residuals, solver failures
 # --------------------------------------------------------------------------------------------------
