@@ -204,18 +204,22 @@ class Simulator:
                     u[self._nv + c] = math.copysign(1.0, drive)
         return u
 
-    def _advance(self, y: np.ndarray, u: np.ndarray, tau: float, t: float) -> np.ndarray:
-        """Exact integration of the augmented state over ``tau`` seconds with modes ``u``."""
+    def _integrate(self, integrator: ca.Function, y: np.ndarray, u: np.ndarray, tau: float, t: float) -> np.ndarray:
+        """One call of a time-scaled CVODES integrator over ``tau`` seconds; failures become SimulationError."""
         self.n_calls += 1
         try:
-            out = self._step(x0=y, p=np.concatenate([[tau], u, self.p]))
+            out = integrator(x0=y, p=np.concatenate([[tau], u, self.p]))
         except RuntimeError as exc:
             raise SimulationError(
                 f"CVODES failed between t = {t:.6g} s and {t + tau:.6g} s: {str(exc).splitlines()[-1]} "
                 "(hint: a chamber may be emptying or a valve too large for its volume; try a smaller "
                 "output_step or check the parameters)"
             ) from None
-        y_new = np.asarray(out["xf"]).ravel()
+        return np.asarray(out["xf"])
+
+    def _advance(self, y: np.ndarray, u: np.ndarray, tau: float, t: float) -> np.ndarray:
+        """Exact integration of the augmented state over ``tau`` seconds with modes ``u``."""
+        y_new = self._integrate(self._step, y, u, tau, t).ravel()
         if not np.all(np.isfinite(y_new)):
             raise SimulationError(f"non-finite state at t = {t + tau:.6g} s (check the model's parameters)")
         return y_new
@@ -223,16 +227,7 @@ class Simulator:
     def _advance_chunk(self, y: np.ndarray, u: np.ndarray, tau: float, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Integrate over ``tau`` seconds, returning the states at CHUNK equally spaced points and the
         root functions there, shapes (CHUNK, ny) and (CHUNK, ng)."""
-        self.n_calls += 1
-        try:
-            out = self._chunk(x0=y, p=np.concatenate([[tau], u, self.p]))
-        except RuntimeError as exc:
-            raise SimulationError(
-                f"CVODES failed between t = {t:.6g} s and {t + tau:.6g} s: {str(exc).splitlines()[-1]} "
-                "(hint: a chamber may be emptying or a valve too large for its volume; try a smaller "
-                "output_step or check the parameters)"
-            ) from None
-        ys = np.asarray(out["xf"])
+        ys = self._integrate(self._chunk, y, u, tau, t)
         if not np.all(np.isfinite(ys)):
             bad = int(np.argmax(~np.all(np.isfinite(ys), axis=0)))
             raise SimulationError(f"non-finite state near t = {t + tau * self._chunk_grid[bad]:.6g} s "
