@@ -496,7 +496,10 @@ def apply_override(data: dict[str, Any], path: str, value: Any) -> None:
         walked.append(key)
 
 
-def _location(raw: dict[str, Any], loc: tuple[Any, ...]) -> str:
+_VALVE_TAGS = ("check", "controlled", "orifice")  # discriminator tags pydantic inserts in valve error locations
+
+
+def _location(raw: dict[str, Any], loc: tuple[Any, ...], tags: tuple[str, ...] = _VALVE_TAGS) -> str:
     """Turn a pydantic error location into a dotted path with list entries shown by name."""
     parts: list[str] = []
     node: Any = raw
@@ -506,7 +509,7 @@ def _location(raw: dict[str, Any], loc: tuple[Any, ...]) -> str:
             label = entry.get("name") if isinstance(entry, dict) and entry.get("name") else f"[{item}]"
             parts.append(str(label))
             node = entry
-        elif isinstance(item, str) and item in ("check", "controlled", "orifice") and isinstance(node, dict):
+        elif isinstance(item, str) and item in tags and isinstance(node, dict):
             continue  # discriminator tag inserted by pydantic
         else:
             parts.append(str(item))
@@ -514,17 +517,22 @@ def _location(raw: dict[str, Any], loc: tuple[Any, ...]) -> str:
     return ".".join(parts) if parts else "(top level)"
 
 
-def format_validation_error(raw: dict[str, Any], exc: ValidationError, source: str = "",
-                            overrides: list[tuple[str, Any]] | None = None) -> str:
-    """One line per error: dotted path, message, offending value; ``overrides`` (``--set`` items) that
-    wrote into the failing field are named, so that a mistyped ``--set`` path is recognisable."""
-    lines = [f"invalid engine definition{f' {source}' if source else ''}:"]
+def format_pydantic_errors(raw: dict[str, Any], exc: ValidationError, title: str,
+                           overrides: list[tuple[str, Any]] | None = None,
+                           unknown_key: str = "unknown key (check the spelling)",
+                           tags: tuple[str, ...] = ()) -> str:
+    """The message of a pydantic ``ValidationError`` of any YAML-backed schema (engine, record metadata,
+    calibration study): the line ``title:``, then one line per error with the dotted path (list entries by
+    their ``name``), the message and the offending value; ``overrides`` (``--set`` items) that wrote into the
+    failing field are named; ``unknown_key`` is the message for a key the schema does not know; ``tags``
+    are discriminator tags to leave out of the paths."""
+    lines = [f"{title}:"]
     for err in exc.errors():
-        loc = _location(raw, tuple(err["loc"]))
+        loc = _location(raw, tuple(err["loc"]), tags)
         msg = err["msg"].removeprefix("Value error, ")
         value = err.get("input")
         if err["type"] == "extra_forbidden":
-            msg = "unknown key (check the spelling; see the schema in flpee_opt/config.py)"
+            msg = unknown_key
         elif err["type"] == "missing":
             msg = "required field is missing"
         shown = "" if isinstance(value, (dict, list)) or value is None else f" (got {value!r})"
@@ -539,6 +547,15 @@ def format_validation_error(raw: dict[str, Any], exc: ValidationError, source: s
     return "\n".join(lines)
 
 
+def format_validation_error(raw: dict[str, Any], exc: ValidationError, source: str = "",
+                            overrides: list[tuple[str, Any]] | None = None) -> str:
+    """One line per error: dotted path, message, offending value; ``overrides`` (``--set`` items) that
+    wrote into the failing field are named, so that a mistyped ``--set`` path is recognisable."""
+    return format_pydantic_errors(raw, exc, f"invalid engine definition{f' {source}' if source else ''}", overrides,
+                                  unknown_key="unknown key (check the spelling; see the schema in flpee_opt/config.py)",
+                                  tags=_VALVE_TAGS)
+
+
 def build_model(raw: dict[str, Any], source: str = "",
                 overrides: list[tuple[str, Any]] | None = None) -> EngineModel:
     try:
@@ -547,17 +564,26 @@ def build_model(raw: dict[str, Any], source: str = "",
         raise ModelError(format_validation_error(raw, exc, source, overrides)) from None
 
 
-def load_raw(path: str | Path) -> dict[str, Any]:
+def read_yaml_mapping(path: str | Path, what: str = "engine file", error: type[Exception] = ModelError,
+                      missing_hint: str = "", not_mapping: str = "the top level must be a mapping of sections"
+                      ) -> dict[str, Any]:
+    """The mapping at the top of a YAML file; a missing file, invalid YAML or another top level raise
+    ``error`` naming the file (``what`` and ``missing_hint`` for a missing file, ``not_mapping`` for a top
+    level that is not a mapping)."""
     path = Path(path)
     if not path.exists():
-        raise ModelError(f"engine file {str(path)!r} does not exist")
+        raise error(f"{what} {str(path)!r} does not exist{f' ({missing_hint})' if missing_hint else ''}")
     try:
         raw = yaml.safe_load(path.read_text())
     except yaml.YAMLError as exc:
-        raise ModelError(f"{path}: not valid YAML: {exc}") from None
+        raise error(f"{path}: not valid YAML: {exc}") from None
     if not isinstance(raw, dict):
-        raise ModelError(f"{path}: the top level must be a mapping of sections")
+        raise error(f"{path}: {not_mapping}")
     return raw
+
+
+def load_raw(path: str | Path) -> dict[str, Any]:
+    return read_yaml_mapping(path)
 
 
 def load_model(
@@ -586,6 +612,13 @@ def _flatten_overlay(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
         else:
             out[full] = value
     return out
+
+
+def override_items(overrides: list[str] | dict[str, Any] | None) -> list[tuple[str, Any]]:
+    """``--set`` overrides as (dotted path, value) pairs: a mapping as it is, a list of ``PATH=VALUE`` strings
+    split (values read as YAML scalars, e.g. ``1.5`` or ``'1.5 N'``); a string without ``=`` is a
+    :class:`ModelError`."""
+    return _override_items(overrides)
 
 
 def _override_items(overrides: list[str] | dict[str, Any] | None) -> list[tuple[str, Any]]:

@@ -174,3 +174,50 @@ def test_synthetic_record_in_memory_validates_like_a_file():
     _, clean, _ = generate(SyntheticSpec(str(TUS1), [SyntheticChannel("lidar", {"branch": "left"}, "length", "mm", 0.0)],
                                          t_end=2.0, seed=1, name="c"))
     assert np.std(rec.values["lidar"] - 1e-3 * clean["lidar"]) == pytest.approx(3e-4, rel=0.15)
+
+
+def test_invalid_metadata_and_study_files_are_clear_errors(tmp_path):
+    """Record metadata and study files are validated like engine files (flpee_opt.config): one line per problem
+    with the dotted path, the message and the offending value; missing files and invalid YAML name the file."""
+    from flpee_opt.calibration.study import StudyError, load_study
+
+    csv, meta = _copy_record(tmp_path)
+    data = yaml.safe_load(meta.read_text())
+    data["channels"]["lidar"]["nosie"] = 0.5
+    del data["channels"]["lidar"]["unit"]
+    meta.write_text(yaml.safe_dump(data))
+    with pytest.raises(RecordError) as info:
+        load_record(csv)
+    msg = str(info.value)
+    assert msg.startswith(f"invalid record metadata {meta}:")
+    assert "  - channels.lidar.unit: required field is missing" in msg
+    assert "  - channels.lidar.nosie: unknown key (check the spelling) (got 0.5)" in msg
+    meta.write_text("channels: [unclosed")
+    with pytest.raises(RecordError, match=r"not valid YAML"):
+        load_record(csv)
+    meta.unlink()
+    with pytest.raises(RecordError, match=r"record metadata .* does not exist \(a record is RUN.csv plus RUN.yaml\)"):
+        load_record(csv)
+    # a metadata 'set:' list entry that is not PATH=VALUE
+    csv, meta = _copy_record(tmp_path)
+    data = yaml.safe_load(meta.read_text())
+    data["set"] = ["columns.main.initial.displacement"]
+    meta.write_text(yaml.safe_dump(data))
+    with pytest.raises(RecordError, match=r"set: .*'columns.main.initial.displacement': expected PATH=VALUE"):
+        load_record(csv).overrides()
+    study = tmp_path / "study.yaml"
+    study.write_text(yaml.safe_dump({"name": "s", "engine": str(TUS12A), "records": [{"file": str(csv), "preproces": []},
+                                                                                      {"name": "b"}],
+                                     "channels": {"lidar": {"weigth": 2}}, "parameters": {}}))
+    with pytest.raises(StudyError) as info:
+        load_study(study)
+    msg = str(info.value)
+    assert msg.startswith(f"invalid study {study}:")
+    assert "preproces: unknown key (check the spelling)" in msg
+    assert "records.b: a record needs exactly one of 'file'" in msg  # list entries by name
+    assert "channels.lidar.weigth: unknown key (check the spelling) (got 2)" in msg
+    with pytest.raises(StudyError, match=r"study file .* does not exist"):
+        load_study(tmp_path / "none.yaml")
+    study.write_text("- a list")
+    with pytest.raises(StudyError, match=r"the top level must be a mapping"):
+        load_study(study)

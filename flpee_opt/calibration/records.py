@@ -48,6 +48,7 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from ..config import ModelError, format_pydantic_errors, override_items, read_yaml_mapping
 from ..units import SI_UNITS, UnitError, to_si, ureg
 
 
@@ -284,16 +285,11 @@ class Record:
         return float(self.t[-1] - self.t[0]) if len(self.t) else 0.0
 
     def overrides(self) -> list[tuple[str, Any]]:
-        s = self.meta.set
-        if isinstance(s, dict):
-            return list(s.items())
-        items = []
-        for text in s:
-            if "=" not in text:
-                raise RecordError(f"{self.source}: set entry {text!r} is not PATH=VALUE")
-            k, v = text.split("=", 1)
-            items.append((k.strip(), yaml.safe_load(v.strip())))
-        return items
+        """The metadata's ``set:`` as (dotted path, value) pairs (a mapping, or ``PATH=VALUE`` strings)."""
+        try:
+            return override_items(self.meta.set)
+        except ModelError as exc:
+            raise RecordError(f"{self.source}: set: {exc}") from None
 
     # ---- preprocessing ------------------------------------------------------------------------------
     def _step(self, entry: dict[str, Any], **changes: Any) -> Record:
@@ -460,28 +456,19 @@ class Record:
 # loading
 # --------------------------------------------------------------------------------------------------
 def load_metadata(path: str | Path) -> RecordMeta:
-    path = Path(path)
-    if not path.exists():
-        raise RecordError(f"record metadata {str(path)!r} does not exist (a record is RUN.csv plus RUN.yaml)")
+    """Read and validate a record's YAML metadata (errors: :class:`RecordError`, one line per problem)."""
+    raw = read_yaml_mapping(path, "record metadata", RecordError, missing_hint="a record is RUN.csv plus RUN.yaml",
+                            not_mapping="the metadata must be a mapping")
+    return validate_strict(RecordMeta, raw, f"invalid record metadata {path}", RecordError)
+
+
+def validate_strict(schema: type[BaseModel], raw: dict[str, Any], title: str, error: type[Exception]) -> Any:
+    """``schema.model_validate(raw)``; a validation error becomes ``error`` with the engine loader's message
+    format (:func:`flpee_opt.config.format_pydantic_errors`)."""
     try:
-        raw = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise RecordError(f"{path}: not valid YAML: {exc}") from None
-    if not isinstance(raw, dict):
-        raise RecordError(f"{path}: the metadata must be a mapping")
-    try:
-        return RecordMeta.model_validate(raw)
+        return schema.model_validate(raw)
     except ValidationError as exc:
-        lines = [f"invalid record metadata {path}:"]
-        for err in exc.errors():
-            loc = ".".join(str(x) for x in err["loc"])
-            msg = err["msg"].removeprefix("Value error, ")
-            if err["type"] == "extra_forbidden":
-                msg = "unknown key (check the spelling)"
-            elif err["type"] == "missing":
-                msg = "required field is missing"
-            lines.append(f"  - {loc}: {msg}")
-        raise RecordError("\n".join(lines)) from None
+        raise error(format_pydantic_errors(raw, exc, title)) from None
 
 
 def load_record(csv_path: str | Path, meta_path: str | Path | None = None, engine=None,

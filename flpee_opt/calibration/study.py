@@ -36,10 +36,9 @@ import math
 from pathlib import Path
 from typing import Any, Literal
 
-import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import Field, model_validator
 
-from ..config import ModelError, load_model, parameter_table
+from ..config import ModelError, load_model, parameter_table, read_yaml_mapping
 from ..units import UnitError, to_si, ureg
 from .estimator import (
     CalibrationResult,
@@ -49,16 +48,12 @@ from .estimator import (
     RecordFit,
     fit,
 )
-from .records import load_record
+from .records import _Strict, load_record, validate_strict
 from .synthetic import spec_from_dict, synthetic_record
 
 
 class StudyError(ValueError):
     """The study file is invalid."""
-
-
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid")
 
 
 class RecordEntry(_Strict):
@@ -120,27 +115,8 @@ class StudyModel(_Strict):
 
 def load_study(path: str | Path) -> tuple[StudyModel, Path]:
     path = Path(path)
-    if not path.exists():
-        raise StudyError(f"study file {str(path)!r} does not exist")
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise StudyError(f"{path}: not valid YAML: {exc}") from None
-    if not isinstance(raw, dict):
-        raise StudyError(f"{path}: the top level must be a mapping")
-    try:
-        return StudyModel.model_validate(raw), path.parent.resolve()
-    except ValidationError as exc:
-        lines = [f"invalid study {path}:"]
-        for err in exc.errors():
-            loc = ".".join(str(x) for x in err["loc"])
-            msg = err["msg"].removeprefix("Value error, ")
-            if err["type"] == "extra_forbidden":
-                msg = "unknown key (check the spelling)"
-            elif err["type"] == "missing":
-                msg = "required field is missing"
-            lines.append(f"  - {loc}: {msg}")
-        raise StudyError("\n".join(lines)) from None
+    raw = read_yaml_mapping(path, "study file", StudyError, not_mapping="the top level must be a mapping")
+    return validate_strict(StudyModel, raw, f"invalid study {path}", StudyError), path.parent.resolve()
 
 
 def _si(value: Any, dimension: str, what: str) -> float:
