@@ -38,6 +38,11 @@ def plot_timeseries(engine: Engine, t: np.ndarray, y: np.ndarray, path: Path, ti
         ax.legend(loc="upper right", fontsize=8)
         ax.grid(alpha=0.3)
     axes[-1, 0].set_xlabel("time (s)")
+    save_figure(fig, path, title)
+
+
+def save_figure(fig, path: Path, title: str = "") -> None:
+    """The common ending of a plot: the title over the figure (if any), tight layout, PNG at 110 dpi, close."""
     if title:
         fig.suptitle(title)
     fig.tight_layout()

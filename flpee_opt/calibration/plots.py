@@ -11,6 +11,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from ..plots import save_figure
+
 _DISPLAY = {"m": (1e3, "mm"), "Pa": (1e-3, "kPa"), "K": (1.0, "K"), "m/s": (1e3, "mm/s")}
 
 
@@ -37,8 +39,4 @@ def plot_record_fit(fit, path: Path, title: str = "") -> None:
         axr.set_title(f"RMS {rms:.3g} {unit} (noise {sigma:.3g} {unit}; dotted: +-2 sigma)", fontsize=8, loc="left")
         axr.grid(alpha=0.3)
     axes[-1, 0].set_xlabel("time (s)")
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, title)
