@@ -1,10 +1,13 @@
 """Synthetic experiments: records generated from the model with known parameters, for tests and demos.
 
 The truth is simulated by the event-driven simulator (:mod:`flpee_opt.simulate`: exact stick-slip dry
-friction, exact events), on a fine output grid (0.5 ms), and interpolated linearly at the sample instants
-(interpolation error < 1e-7 m and < 0.1 Pa for the shipped rigs; the simulator's own integration error at
-its default tolerances is a few micrometres over 5 s, both far below any sensor noise).  On top of
-the model output the generator adds, per channel:
+friction, exact events) at tolerances 100 times tighter than the engine's (``TRUTH_RTOL``, ``TRUTH_ATOL``),
+on a fine output grid (0.5 ms), and interpolated linearly at the sample instants (interpolation error
+< 1e-7 m and < 0.1 Pa for the shipped rigs).  At the engine's default tolerances (rtol 1e-8) the
+integration error of the 0.5 ms grid's CVODES restarts grows to 3.6 um RMS over a 30 s TUS1 record
+(0.012 of the 0.3 mm lidar noise), enough to shift a noise-free fit of dry and viscous friction by
++0.06-0.07 standard errors; at rtol 1e-10 it is 0.05 um, at the same cost.  On top of the model output
+the generator adds, per channel:
 
 * white Gaussian sensor noise of standard deviation ``noise``;
 * a constant sensor ``offset``;
@@ -37,6 +40,10 @@ from ..simulate import Simulator
 from ..units import to_si
 from .measurement import output_and_acceleration
 from .records import Measures, Record, RecordMeta, dump_metadata, record_from_arrays, resolve_channel, unit_factor
+
+
+TRUTH_RTOL = 1e-10  # integrator tolerances of the truth simulation (the engine's defaults: 1e-8, 1e-9)
+TRUTH_ATOL = 1e-11
 
 
 @dataclass
@@ -108,7 +115,8 @@ def generate(spec: SyntheticSpec) -> tuple[np.ndarray, dict[str, np.ndarray], Re
         t_true = np.clip(t_nom + e, 0.0, None)
     else:
         t_true = t_nom.copy()
-    sim = Simulator(engine)
+    tol = config.simulation
+    sim = Simulator(engine, rtol=min(tol.rtol, TRUTH_RTOL), atol=min(tol.atol, TRUTH_ATOL))
     result = sim.run(t_end=float(t_true[-1]) + 2 * dt, output_step=min(5e-4, dt / 10))
     if result.status == "stopped":
         raise RuntimeError(f"synthetic record {spec.name!r}: the simulation stopped: {result.message}")
