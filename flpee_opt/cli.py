@@ -197,7 +197,9 @@ def pss(
     intervals: Annotated[int, typer.Option(help="Collocation intervals per cycle")] = 120,
     degree: Annotated[int, typer.Option(help="Collocation degree")] = 3,
     scheme: Annotated[str, typer.Option(help="radau or legendre")] = "radau",
-    floquet: Annotated[bool, typer.Option(help="Floquet multipliers by shooting")] = True,
+    floquet: Annotated[bool, typer.Option(help="Floquet multipliers (stability) from the collocation equations")] = True,
+    shooting_check: Annotated[bool, typer.Option(help="Cross-check by Newton shooting on the exact flow "
+                                                      "(CVODES sensitivities; ~1-3 s more)")] = False,
     plots: Annotated[bool, typer.Option(help="Write PNG plots")] = True,
     verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Show IPOPT's iterations")] = False,
 ) -> None:
@@ -211,7 +213,7 @@ def pss(
     config, engine = _load(model, set_, params)
     out_dir = prepare_dir(out or Path("results") / f"{config.name}_pss")
     options = PSSOptions(n_intervals=intervals, degree=degree, scheme=scheme, floquet=floquet,
-                         shooting_check=floquet, verbose=verbose)
+                         shooting_check=shooting_check, verbose=verbose)
     if sweep:
         _pss_sweep(engine, sweep, options, out_dir, plots)
         return

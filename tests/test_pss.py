@@ -5,7 +5,9 @@
 * Newton shooting with exact integrator sensitivities at tight tolerance (a second method): the
   collocation error falls at the order of the Radau scheme as the event-aligned mesh is refined;
 * the decay of a small perturbation simulated by time-stepping: its rate equals the largest Floquet
-  multiplier of the cycle;
+  multiplier of the cycle (taken from the collocation equations);
+* the monodromy matrix of the exact flow (CVODES sensitivities through the schedule, a second method):
+  its multipliers equal the collocation ones;
 * an engine without heat input: the verdict is "no self-sustained cycle", never the resting solution.
 """
 
@@ -67,8 +69,8 @@ def test_floquet_multiplier_matches_perturbation_decay(engine_cycles):
     name, engine, _, pss = engine_cycles
     if name != "u_engine":
         pytest.skip("one engine suffices for this check")
-    radius = pss.shooting.spectral_radius
-    x_cycle = pss.shooting.x0 if pss.shooting.success else pss.collocation.x0
+    radius = pss.spectral_radius
+    x_cycle = pss.collocation.x0
     sim = Simulator(engine, rtol=1e-10, atol=1e-12)
     x_pert = x_cycle.copy()
     x_pert[engine.state_index("tank.m")] *= 1.01  # a 1 % slug of extra mass in the buffer tank
@@ -79,6 +81,21 @@ def test_floquet_multiplier_matches_perturbation_decay(engine_cycles):
     sel = (k >= 20) & (k <= 40)  # past the faster modes (next multiplier ~0.84: (0.84/0.95)^20 < 0.1)
     rate = math.exp(np.polyfit(k[sel], np.log(dist[sel]), 1)[0])
     assert rate == pytest.approx(radius, rel=1e-2)
+
+
+def test_collocation_multipliers_match_exact_flow(engine_cycles):
+    """Floquet multipliers from the collocation equations against the monodromy matrix of the exact flow
+    (CVODES forward sensitivities at rtol 1e-10, implicit differentiation of the phase-end conditions)."""
+    name, engine, _, pss = engine_cycles
+    col = pss.collocation
+    assert col.multipliers.size == engine.x.numel()
+    shooting = CycleShooting(engine, pss.schedule)
+    _, exact = shooting.floquet(np.concatenate([col.x0, col.durations / shooting.T_ref]), pss.p)
+    got, ref = np.sort(np.abs(col.multipliers))[::-1], np.sort(np.abs(exact))[::-1]
+    # the slow modes that decide stability to 1e-4 (measured ~5e-6 on U); the section direction is ~0
+    assert got[:3] == pytest.approx(ref[:3], abs=1e-4)
+    assert got[-1] < 1e-6 and ref[-1] < 1e-6
+    assert pss.summary()["stability"]["spectral_radius"] == pytest.approx(ref[0], abs=1e-4)
 
 
 @pytest.mark.parametrize("sharpness, min_order", [(0.02, 3.0), (1.0, 2.0)])

@@ -76,6 +76,17 @@ class CollocationSolution:
     mesh: dict[str, Any] = field(default_factory=dict)
     free_values: dict[str, float] = field(default_factory=dict)
     objective: float = 0.0
+    p_nlp: np.ndarray | None = None  # the NLP parameter vector of the solve (all parameter values)
+    monodromy: np.ndarray | None = None  # linearised Poincare map of the discretised cycle (scaled states)
+    multipliers: np.ndarray = field(default_factory=lambda: np.zeros(0))  # its eigenvalues (Floquet)
+
+    @property
+    def spectral_radius(self) -> float:
+        return float(np.max(np.abs(self.multipliers))) if self.multipliers.size else float("nan")
+
+    @property
+    def stable(self) -> bool | None:
+        return None if not self.multipliers.size else bool(self.spectral_radius < 1.0)
 
     @property
     def period(self) -> float:
@@ -139,19 +150,24 @@ class CollocationProblem:
         for k in range(K):
             S[k, phase_of[k]] = self.fractions[k]
         H = self.T_ref * ca.mtimes(ca.DM(S), theta)  # interval lengths (K)
-        F = engine.rhs.map(K * degree)(XC, ca.DM(U), p_used)
-        R = engine.rates.map(K * degree)(XC, ca.DM(U), p_used)
 
-        g_coll, g_cont = [], []
-        Bq = ca.DM(B[1:])
-        q_parts = []
-        for k in range(K):
-            block = ca.horzcat(X[:, k], XC[:, k * degree:(k + 1) * degree])
-            Fk = F[:, k * degree:(k + 1) * degree]
-            g_coll.append(ca.vec(ca.mtimes(block, ca.DM(C[:, 1:])) - H[k] * Fk))
-            g_cont.append(X[:, k + 1] - ca.mtimes(block, ca.DM(D)))
-            q_parts.append(H[k] * ca.mtimes(R[:, k * degree:(k + 1) * degree], Bq))
-        q_cycle = sum(q_parts[1:], q_parts[0])
+        # all intervals at once, with sparse constant matrices (a Python loop over K small blocks makes a
+        # large expression graph whose derivatives are slow to build and to evaluate):
+        #   X_k C[0, r] + sum_s XC_{k,s} C[s, r] - h_k F_{k,r} = 0,   X_{k+1} - X_k D[0] - sum_s XC_{k,s} D[s] = 0
+        F = engine.rhs.map(K * degree)(XC, ca.DM(U), p_used)  # (nx, K*degree)
+        R = engine.rates.map(K * degree)(XC, ca.DM(U), p_used)  # (nq, K*degree)
+        eye_K = np.eye(K)
+        A0 = ca.sparsify(ca.DM(np.kron(eye_K, C[0:1, 1:])))  # (K, K*degree)
+        A1 = ca.sparsify(ca.DM(np.kron(eye_K, C[1:, 1:])))  # (K*degree, K*degree)
+        D1 = ca.sparsify(ca.DM(np.kron(eye_K, D[1:, None])))  # (K*degree, K)
+        Bq = ca.sparsify(ca.DM(np.kron(eye_K, B[1:, None])))  # (K*degree, K)
+        spread = ca.sparsify(ca.DM(np.kron(eye_K, np.ones((1, degree)))))  # (K, K*degree)
+        H_points = ca.mtimes(H.T, spread)  # interval length at every collocation point (1, K*degree)
+        X_starts = X[:, :K]
+        g_coll = ca.vec(ca.mtimes(X_starts, A0) + ca.mtimes(XC, A1) - F * ca.repmat(H_points, nx, 1))
+        g_cont = ca.vec(X[:, 1:] - D[0] * X_starts - ca.mtimes(XC, D1))
+        q_intervals = ca.mtimes(R, Bq) * ca.repmat(H.T, R.size1(), 1)  # (nq, K): integral over each interval
+        q_cycle = ca.sum2(q_intervals)
 
         ends = np.cumsum(counts)  # boundary j (1..M) is at X[:, ends[j-1]]
         tau_b = [0.0]
@@ -171,7 +187,7 @@ class CollocationProblem:
         g_per = X[:, K] - X[:, 0]
 
         w = ca.vertcat(ca.vec(X), ca.vec(XC), theta, Z)
-        g = ca.vertcat(*g_coll, *g_cont, *g_end, g_per)
+        g = ca.vertcat(g_coll, g_cont, *g_end, g_per)
         self.n_w, self.n_g = w.numel(), g.numel()
         rate_names = [s.name for s in engine.rate_signals]
         if objective is None:
@@ -192,8 +208,9 @@ class CollocationProblem:
         opts.update(ipopt_options or {})
         self.solver = ca.nlpsol("pss", "ipopt", {"x": w, "g": g, "f": f, "p": P}, opts)
         self._unpack = ca.Function("unpack", [w], [X, XC, theta, Z])
-        self._q = ca.Function("q", [w, P], [ca.horzcat(*q_parts)])
+        self._q = ca.Function("q", [w, P], [q_intervals])
         self._g_fn = ca.Function("g", [w, P], [g])
+        self._jac_g = None  # IPOPT's constraint Jacobian, fetched on first use (Floquet)
 
         # bounds: durations non-negative, masses and temperatures positive, free parameters in range
         lbx = -np.inf * np.ones(self.n_w)
@@ -213,6 +230,45 @@ class CollocationProblem:
         self.ubg = np.zeros(self.n_g)
         self.mesh = {"scheme": scheme, "degree": degree, "intervals": K, "intervals_per_phase": counts.tolist(),
                      "phases": M}
+
+    def floquet(self, sol: CollocationSolution) -> tuple[np.ndarray, np.ndarray]:
+        """Monodromy matrix and Floquet multipliers of a solved cycle, from the collocation equations.
+
+        With the start state x_0 held fixed, the collocation, continuity and phase-end equations
+        G(z; x_0) = 0 (all but periodicity) define the discrete flow through the schedule, z being every
+        other unknown (states on the mesh, phase durations).  The implicit-function theorem gives
+
+            dz/dx_0 = -(dG/dz)^-1 dG/dx_0,      M = dX_K/dx_0 = rows of dz/dx_0 at the cycle end,
+
+        the linearised Poincare map of the discretised cycle (the switching times move with x_0 through the
+        phase-end equations, so the saltation at every switch is included).  Its eigenvalues converge to the
+        Floquet multipliers as the mesh is refined; one is ~0 (the direction along the flow, removed by the
+        section).  Same construction as ``CycleShooting.floquet`` on the exact flow; here it costs one
+        sparse LU of the constraint Jacobian IPOPT already uses.  Design variables are held fixed.
+        """
+        import scipy.sparse as sps
+        import scipy.sparse.linalg as spla
+
+        if self._jac_g is None:
+            self._jac_g = self.solver.get_function("nlp_jac_g")
+        out = self._jac_g(sol.w, sol.p_nlp)
+        J = out[-1] if isinstance(out, (list, tuple)) else out
+        J = J.tocsc() if hasattr(J, "tocsc") else sps.csc_matrix(J)
+        nx, K = self.nx, self.K
+        n_z_free = len(self.free_idx)
+        rows = np.arange(self.n_g - nx)  # every equation but periodicity (the last nx)
+        cols_x0 = np.arange(nx)
+        cols_z = np.arange(nx, self.n_w - n_z_free)
+        Jr = J[rows, :]
+        Jz = Jr[:, cols_z].tocsc()
+        Jx0 = Jr[:, cols_x0].toarray()
+        try:
+            dz = -spla.splu(Jz).solve(Jx0)
+        except RuntimeError as exc:  # singular: e.g. an event condition that does not depend on the state
+            raise RuntimeError(f"collocation Jacobian is singular, no monodromy matrix: {exc}") from exc
+        end = np.arange(nx * K, nx * (K + 1)) - nx  # X[:, K] in z (z starts after x_0)
+        monodromy = dz[end, :]
+        return monodromy, np.linalg.eigvals(monodromy)
 
     # ---------------------------------------------------------------------------------------------
     def mesh_times(self, durations: np.ndarray) -> tuple[list[float], list[float]]:
@@ -307,5 +363,5 @@ class CollocationProblem:
             durations=durations, t=np.array(ts), x=np.array(xs), u=np.array(us), q=np.array(qs),
             x0=X[:, 0].copy(), max_defect=defect, p=p_used, w=w, lam_g=np.asarray(sol["lam_g"]).ravel(),
             mesh=dict(self.mesh), free_values={path: float(p_used[i]) for path, i in zip(self.free, self.free_idx)},
-            objective=float(sol["f"]),
+            objective=float(sol["f"]), p_nlp=np.asarray(p, dtype=float).copy(),
         )

@@ -14,8 +14,10 @@
 4. **Consistency** of the solution with its schedule (check-valve lifts inside their regimes, the sliding
    direction of each column, no acting level crossing inside a phase); if violated, the schedule is
    re-derived by simulating one cycle from the solution and the solve repeated.
-5. **Shooting** (``shooting.CycleShooting``): Newton on the cycle map with exact sensitivities from the
-   collocation solution (a second method), and the Floquet multipliers of the cycle.
+5. **Stability**: Floquet multipliers of the cycle from the collocation equations (the linearised
+   Poincare map by implicit differentiation, ``CollocationProblem.floquet``, one sparse LU).
+6. Optionally (``shooting_check``) **shooting** (``shooting.CycleShooting``): Newton on the cycle map with
+   exact CVODES sensitivities from the collocation solution (a second method), with its own multipliers.
 """
 
 from __future__ import annotations
@@ -48,8 +50,8 @@ class PSSOptions:
     warmup_cycles: int = 4
     rre_rounds: int = 3
     rre_tolerance: float = 1e-5  # stop extrapolating once the section state jumps less than this
-    floquet: bool = True
-    shooting_check: bool = True
+    floquet: bool = True  # Floquet multipliers from the collocation equations (cheap)
+    shooting_check: bool = False  # Newton shooting on the exact flow as a second method (~1-3 s more)
     min_stroke: float = 1e-3
     verbose: bool = False
     max_schedule_updates: int = 3
@@ -76,10 +78,23 @@ class PSSResult:
         return self.verdict == "cycle"
 
     @property
+    def multipliers(self) -> np.ndarray:
+        """Floquet multipliers: from the collocation equations, else from shooting (empty if neither ran)."""
+        if self.collocation is not None and self.collocation.multipliers.size:
+            return self.collocation.multipliers
+        if self.shooting is not None and self.shooting.multipliers.size:
+            return self.shooting.multipliers
+        return np.zeros(0)
+
+    @property
+    def spectral_radius(self) -> float | None:
+        mult = self.multipliers
+        return float(np.max(np.abs(mult))) if mult.size else None
+
+    @property
     def stable(self) -> bool | None:
-        if self.shooting is None or not self.shooting.multipliers.size:
-            return None
-        return self.shooting.stable
+        radius = self.spectral_radius
+        return None if radius is None else radius < 1.0
 
     def summary(self) -> dict[str, Any]:
         """Summary with the keys of ``flpee simulate`` plus ``solver`` and ``stability``."""
@@ -111,18 +126,25 @@ class PSSResult:
             out["solver"]["shooting"] = {"message": sh.message, "iterations": sh.iterations,
                                          "period_s": sh.period, "residual": sh.residual,
                                          "period_difference": (sh.period - col.period) / col.period if col else None,
-                                         "max_state_difference": float(np.max(np.abs(sh.x0 - col.x0))) if col else None}
-            mult = sh.multipliers
+                                         "max_state_difference": float(np.max(np.abs(sh.x0 - col.x0))) if col else None,
+                                         "spectral_radius": sh.spectral_radius if sh.multipliers.size else None}
+        mult = self.multipliers
+        if mult.size:
+            source = ("collocation equations (implicit differentiation)" if col is not None and col.multipliers.size
+                      else "shooting (CVODES sensitivities)")
+            order = np.argsort(-np.abs(mult))
+            mult = mult[order]
             out["stability"] = {
+                "method": source,
                 "floquet_multipliers_abs": np.abs(mult).tolist(),
                 "floquet_multipliers_real": mult.real.tolist(),
                 "floquet_multipliers_imag": mult.imag.tolist(),
-                "spectral_radius": sh.spectral_radius if mult.size else None,
-                "stable": sh.stable if mult.size else None,
+                "spectral_radius": self.spectral_radius,
+                "stable": self.stable,
             }
-            if mult.size and not sh.stable:
+            if not self.stable:
                 out["stability"]["warning"] = ("UNSTABLE cycle: a free-piston engine cannot run on it "
-                                               f"(largest |multiplier| {sh.spectral_radius:.4f} >= 1)")
+                                               f"(largest |multiplier| {self.spectral_radius:.4f} >= 1)")
         return out
 
 
@@ -315,18 +337,25 @@ def finish(result: PSSResult, options: PSSOptions) -> PSSResult:
         result.verdict = "no_cycle"
         result.message = f"no self-sustained cycle: the periodic solution has a stroke of {stroke:.3g} m"
         return result
-    if options.floquet or options.shooting_check:
+    note = ""
+    if options.floquet:
+        t0 = time.perf_counter()
+        try:
+            sol.monodromy, sol.multipliers = result.problem.floquet(sol)
+        except RuntimeError as exc:
+            note = f"; Floquet multipliers by shooting instead of collocation ({exc})"
+        timings["floquet_s"] = time.perf_counter() - t0
+    if options.shooting_check or (options.floquet and not sol.multipliers.size):
         t0 = time.perf_counter()
         shooting = CycleShooting(engine, schedule)
-        result.shooting = shooting.solve(sol.x0, sol.durations, p, tol=1e-8,
-                                         max_iter=3 if options.shooting_check else 0)
+        result.shooting = shooting.solve(sol.x0, sol.durations, p, tol=1e-8, max_iter=3)
         if not result.shooting.success and options.floquet:
             z = np.concatenate([sol.x0, sol.durations / shooting.T_ref])
             result.shooting.monodromy, result.shooting.multipliers = shooting.floquet(z, p)
         timings["shooting_s"] = time.perf_counter() - t0
     result.verdict = "cycle"
     result.message = (f"periodic cycle: {sol.period * 1e3:.4g} ms, IPOPT {sol.status} in {sol.iterations} "
-                      f"iterations, max defect {sol.max_defect:.1e}")
+                      f"iterations, max defect {sol.max_defect:.1e}{note}")
     if result.stable is False:
         result.message += " -- UNSTABLE (largest Floquet multiplier outside the unit circle)"
     return result
