@@ -125,8 +125,11 @@ def test_tus1_two_release_records_recover_dry_and_viscous_friction(tmp_path):
     truth = _truth("calib_tus1_run1")
     # dry and viscous friction are strongly correlated (rho ~ -0.92), so their errors are judged jointly: the
     # Mahalanobis distance of (dry, viscous) from the truth lies inside the 95 % ellipse (chi2, 2 dof < 5.99);
-    # each is within 3 standard errors and 3 %.  (On these shipped records the errors are +2.0 and -2.2
-    # standard errors along the correlated direction; the 2-sigma rate over fresh seeds is tested below, slow.)
+    # each is within 3 standard errors and 3 %.  This is a regression check on a fixed dataset: the shipped
+    # records' errors are +2.04 and -2.2 standard errors along the correlated direction (chi2 = 4.9, p = 0.09).
+    # That draw is chance, not bias: the noise-free twins of these records are fitted to -0.02 / +0.01
+    # standard errors, and over fresh seeds the z-scores have mean ~0 and the 2-sigma rate of N(0, 1) (both
+    # tested below, slow).
     names = result["correlation"]["names"]
     z = np.array([(result["parameters"][p]["estimate"] - truth[p]) / result["parameters"][p]["std_error"]
                   for p in (DRY, VISC)])
@@ -247,20 +250,83 @@ def test_tus12a_coverage_over_seeds(seed):
         assert abs(err) <= 0.03 * truth
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("seed", range(1, 9))
-def test_tus1_two_records_coverage_over_seeds(seed):
+TUS1_RELEASES = (("-80 mm", "-78.6 mm"), ("-50 mm", "-51.3 mm"))  # (nominal in the metadata, true)
+TUS1_ENSEMBLE_SEEDS = [(7000 + 2 * k, 7001 + 2 * k) for k in range(12)]  # fixed before the first run; never tuned
+
+
+def _tus1_two_records(seeds: tuple[int, int], add_noise: bool = True) -> list[RecordFit]:
+    """The setup of studies/calibrate_tus1.yaml (lidar 0.3 mm, offset +1.5 mm, float 1e-3 s^2, jitter 1 ms)."""
     recs = []
-    for k, (nominal, true) in enumerate((("-80 mm", "-78.6 mm"), ("-50 mm", "-51.3 mm"))):
+    for k, (seed, (nominal, true)) in enumerate(zip(seeds, TUS1_RELEASES)):
         spec = SyntheticSpec(str(TUS1), [SyntheticChannel("lidar", {"branch": "left"}, "length", "mm", 0.3, offset=1.5,
                                                           float_sink=1e-3)],
-                             truth={"columns.main.initial.displacement": true},
-                             set={"columns.main.initial.displacement": nominal}, jitter=1e-3, seed=10 * seed + k,
-                             name=f"r{k}", t_end=30.0)
+                             truth={DRY: "0.02 N", VISC: "0.1 N*s/m", "columns.main.initial.displacement": true},
+                             set={"columns.main.initial.displacement": nominal}, jitter=1e-3, seed=seed,
+                             name=f"r{k}", t_end=30.0, add_noise=add_noise)
         recs.append(RecordFit(synthetic_record(spec)))
-    res = fit(TUS1, recs, [ChannelFit("lidar", offset="estimate", float_sink="estimate")],
-              [FreeParameter(DRY, 0.05, 0, 1), FreeParameter(VISC, 0.3, 0, 5),
-               FreeParameter("columns.main.initial.displacement", None, -0.2, 0.0, per_record=True)])
+    return recs
+
+
+def _fit_tus1(recs: list[RecordFit]):
+    return fit(TUS1, recs, [ChannelFit("lidar", offset="estimate", float_sink="estimate")],
+               [FreeParameter(DRY, 0.05, 0, 1), FreeParameter(VISC, 0.3, 0, 5),
+                FreeParameter("columns.main.initial.displacement", None, -0.2, 0.0, per_record=True)])
+
+
+@pytest.mark.slow
+def test_tus1_noise_free_fit_returns_the_truth():
+    """Bias check: the noise-free twins of the shipped TUS1 records (same seeds, hence the same sample jitter;
+    the metadata keeps the 0.3 mm noise as weights) must be fitted to the truth far inside one standard error.
+    The standard error is that of the noisy records: the covariance of the noise-free fit scaled back to unit
+    residual variance.  Measured: -0.024 (dry) and +0.008 (viscous) standard errors, -0.003 % / +0.002 %
+    (+0.064 / +0.069 before the synthetic truth was integrated at rtol 1e-10).  Tolerance: 0.2 standard errors
+    and 0.05 %."""
+    res = _fit_tus1(_tus1_two_records((11, 12), add_noise=False))
+    unit_scale = math.sqrt(res.information["residual_variance"])
     for path, truth in ((DRY, 0.02), (VISC, 0.1)):
-        assert abs(res.estimate(path) - truth) <= 3.0 * res.std_error(path)
-        assert abs(res.estimate(path) - truth) <= 0.03 * truth
+        err = res.estimate(path) - truth
+        z = err / (res.std_error(path) / unit_scale)
+        assert abs(z) < 0.2, f"{path}: noise-free estimate {res.estimate(path):.8g} is {z:+.3f} standard errors off"
+        assert abs(err) < 5e-4 * truth
+
+
+@pytest.mark.slow
+def test_tus1_two_records_coverage_over_seeds():
+    """Coverage of the 2-standard-error intervals over an ensemble of fresh seeds (n = 12 pairs of records).
+
+    Per seed: dry and viscous friction within 3 % of the truth.  Over the ensemble, per parameter (z = error /
+    standard error; under a correct estimator z ~ N(0, 1) and the seeds are independent):
+    * the number K of seeds with |z| > 2 follows Binomial(n, p0 = 0.0455); the test fails when K >= k_max + 1
+      with P(K >= k_max + 1) < 1 %, i.e. k_max = 3 of 12 (P(K >= 4) = 0.16 %, P(K >= 3) = 1.5 %);
+    * the same for the joint 95 % region of (dry, viscous) (chi2 with 2 dof > 5.99, p0 = 0.05): at most 3 of 12;
+    * the mean z within 2.576 / sqrt(n) = 0.74 (99 %) of 0, so a bias of about one standard error would show;
+    * sum z^2 inside the two-sided 99 % interval of chi2(n) = [3.07, 28.3]: standard errors neither too small
+      nor too large (z standard deviation between 0.51 and 1.54).
+    Measured over 24 other seeds (docs/calibration.md): mean z +0.09 / +0.08, standard deviation 1.03 / 1.00,
+    1 of 24 beyond 2 per parameter, worst relative error 0.63 %."""
+    from scipy.stats import binom, chi2
+
+    n = len(TUS1_ENSEMBLE_SEEDS)
+    p0 = 0.04550026389635839  # P(|N(0, 1)| > 2)
+    k_max = int(binom.isf(0.01, n, p0))  # smallest k with P(K > k) <= 1 %
+    assert k_max == 3
+    zs, chis = [], []
+    for seeds in TUS1_ENSEMBLE_SEEDS:
+        res = _fit_tus1(_tus1_two_records(seeds))
+        z = []
+        for path, truth in ((DRY, 0.02), (VISC, 0.1)):
+            err = res.estimate(path) - truth
+            assert abs(err) <= 0.03 * truth, f"seeds {seeds}: {path} relative error {err / truth:+.2%}"
+            z.append(err / res.std_error(path))
+        names = res.correlation["names"]
+        rho = res.correlation["matrix"][names.index(DRY)][names.index(VISC)]
+        zs.append(z)
+        chis.append((z[0] ** 2 - 2 * rho * z[0] * z[1] + z[1] ** 2) / (1 - rho ** 2))
+    zs = np.array(zs)
+    report = f"z per seed (dry, viscous): {np.round(zs, 2).tolist()}"
+    for j, path in enumerate((DRY, VISC)):
+        assert int(np.sum(np.abs(zs[:, j]) > 2.0)) <= k_max, f"{path}: too many |z| > 2; {report}"
+        assert abs(zs[:, j].mean()) < 2.576 / math.sqrt(n), f"{path}: mean z {zs[:, j].mean():+.2f}; {report}"
+        ss = float(np.sum(zs[:, j] ** 2))
+        assert chi2.ppf(0.005, n) < ss < chi2.ppf(0.995, n), f"{path}: sum z^2 = {ss:.1f}; {report}"
+    assert int(np.sum(np.array(chis) > chi2.ppf(0.95, 2))) <= int(binom.isf(0.01, n, 0.05)), report

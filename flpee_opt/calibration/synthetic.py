@@ -14,7 +14,9 @@ the generator adds, per channel:
 * for level channels read by a lidar on a float, the float artefact ``float_sink * max(0, a)`` (see
   :mod:`.measurement`);
 
-and per record a sample-time ``jitter`` (standard deviation, s): the sample instants are
+(``add_noise: false`` keeps the stated noise in the metadata, for the fit's weights, but adds none to the
+samples: a noise-free twin of a record, for bias checks), and per record a sample-time ``jitter``
+(standard deviation, s): the sample instants are
 ``t_k = k / rate + e_k``, e_k ~ N(0, jitter) clipped to +-0.4/rate.  With ``timestamps: actual`` (default)
 the CSV holds the true instants (a DAQ that logs its clock); with ``timestamps: nominal`` it holds
 ``k / rate`` while the samples were taken at the jittered instants (an unmodelled timing error).
@@ -40,7 +42,6 @@ from ..simulate import Simulator
 from ..units import to_si
 from .measurement import output_and_acceleration
 from .records import Measures, Record, RecordMeta, dump_metadata, record_from_arrays, resolve_channel, unit_factor
-
 
 TRUTH_RTOL = 1e-10  # integrator tolerances of the truth simulation (the engine's defaults: 1e-8, 1e-9)
 TRUTH_ATOL = 1e-11
@@ -91,6 +92,7 @@ class SyntheticSpec:
     seed: int = 0
     name: str = "synthetic"
     notes: str = ""
+    add_noise: bool = True  # False: the metadata states the noise (the fit's weights), the samples carry none
 
 
 def _num(value: Any, dimension: str) -> float:
@@ -147,7 +149,8 @@ def generate(spec: SyntheticSpec) -> tuple[np.ndarray, dict[str, np.ndarray], Re
             hv = hv - p_amb
         physical = hv - (ch.float_sink * np.maximum(av, 0.0) if ch.float_sink else 0.0)
         scale, shift = unit_factor(ch.unit, ch.quantity)
-        reading = (physical - shift) / scale + ch.offset + ch.noise * rng.standard_normal(n)
+        draws = rng.standard_normal(n)  # drawn either way: a noise-free record has the same jitter as its noisy twin
+        reading = (physical - shift) / scale + ch.offset + (ch.noise * draws if spec.add_noise else 0.0)
         columns[ch.name] = reading
         metas[ch.name] = {"quantity": ch.quantity, "unit": ch.unit, "measures": measures, "noise": ch.noise,
                           "sensor": ch.sensor or "synthetic"}
@@ -163,7 +166,7 @@ def generate(spec: SyntheticSpec) -> tuple[np.ndarray, dict[str, np.ndarray], Re
         "channels": metas,
         "synthetic": {"truth": {k: v for k, v in spec.truth.items()},
                       "truth_si": {k: engine.param_value(k) for k in spec.truth},
-                      "channels": truth_channels, "seed": spec.seed, "jitter_s": jitter,
+                      "channels": truth_channels, "seed": spec.seed, "jitter_s": jitter, "noise_added": spec.add_noise,
                       "timestamps": spec.timestamps, "t_end_s": spec.t_end,
                       "simulation": result.message},
     })
