@@ -228,6 +228,8 @@ def example_specs(models_dir: Path) -> list[SyntheticSpec]:
     TUS12a: tank over one branch discharged through a 10 mm orifice, 15 s at 100 Hz, gauge pressure (noise 20 Pa,
     offset +0.15 kPa) and lidar (noise 0.5 mm, offset +3 mm, float sink 2e-3 s^2).  Truth: Cd 0.65 and dry
     friction 0.5 N (run1) or 1 N (dry1), the two values of the paper's Figure 9.
+    The shipped files were made before the truth was integrated at ``TRUTH_RTOL`` (at rtol 1e-8); they are kept
+    as a fixed dataset (regenerating keeps the noise draws and changes the truth by micrometres).
     """
     tus1 = str(models_dir / "rigs" / "tus1_open_u.yaml")
     tus12 = str(models_dir / "rigs" / "tus12a_tank_u.yaml")
