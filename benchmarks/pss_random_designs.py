@@ -150,8 +150,9 @@ def run_case(args: tuple[int, dict[str, float], dict[str, Any], int, float]) -> 
         case["fallback"] = "fallback_s" in r.timings
         col = r.collocation
         if col is not None:
-            case["ipopt_status"] = col.status
-            case["ipopt_iterations"] = col.iterations
+            case["solver"] = col.solver
+            case["solver_status"] = col.status
+            case["solver_iterations"] = col.iterations
             case["max_defect"] = col.max_defect
         if r.verdict == "cycle":
             s = r.summary()
@@ -206,8 +207,8 @@ def case_lines(case: dict[str, Any], bounds: dict[str, Any]) -> list[str]:
                 f"stroke {case['stroke'] * 1e3:.1f} mm, spectral radius {rho:.4f}" if rho is not None else
                 f": period {case['period'] * 1e3:.4f} ms, net power {case['power']:.4f} W")
     lines.append("    " + pss)
-    if case["verdict"] not in ("cycle", "no_cycle") and "ipopt_status" in case:
-        lines.append(f"    IPOPT status {case['ipopt_status']} after {case['ipopt_iterations']} iterations, "
+    if case["verdict"] not in ("cycle", "no_cycle") and "solver_status" in case:
+        lines.append(f"    {case['solver']} status {case['solver_status']} after {case['solver_iterations']} iterations, "
                      f"max defect {case['max_defect']:.2e}")
     if case.get("period_error") is not None:
         lines.append(f"    period error {case['period_error'] * 100:+.4f} % (tol {PERIOD_TOL * 100:g} %), "

@@ -3,9 +3,9 @@
 For each engine (default: the shipped ``u_engine`` and ``w_engine``), in one run:
 
 (a) wall time of ``periodic_steady_state(engine)`` with the default options (initialisation by the
-    RRE-accelerated warm-up included), its timings breakdown, and the wall time with Floquet
-    multipliers and the shooting cross-check switched off (``PSSOptions(floquet=False,
-    shooting_check=False)``);
+    RRE-accelerated warm-up included, Floquet multipliers from the collocation equations), its timings
+    breakdown, and the wall time with the Floquet multipliers switched off
+    (``PSSOptions(floquet=False)``);
 (b) wall time of time-stepping from the engine's initial state until the full scaled state at the
     Poincare section matches the collocation cycle's start state to 1e-4
     (max |x_section - x_cycle| / max(max |x_cycle|, 1)).  The simulator (``Simulator.run`` with
@@ -14,6 +14,15 @@ For each engine (default: the shipped ``u_engine`` and ``w_engine``), in one run
     ``Simulator`` -- its CVODES integrators -- is included, as ``periodic_steady_state`` builds its own).
     If the simulator stops on its own periodicity test before the match, it is continued from its
     final state and modes with a 10x tighter tolerance (the wall time keeps running).
+
+(c) a continuation step, as in a sweep or a design study: the heater wall temperature is raised by
+    ``--step-kelvin`` (default 2 K); the collocation is warm-started from the previous cycle
+    (``pss.resolve``, no new warm-up or NLP build, Floquet included) and time-stepping starts from the
+    previous cycle's state and runs until it matches the new cycle to 1e-4.
+
+The ratio printed last is bounded by the cycle counts: time-stepping needs ``cycles_to_match`` cycles,
+the PSS warm-up simulates ``warmup_cycles`` of them before the NLP, so the ratio cannot exceed
+``cycles_to_match / warmup_cycles`` (printed as "bound").
 
 The engine is built once per engine, outside the timings.  Every timing is repeated ``--repeat``
 times (default 2; the machine may be shared) and the minimum is reported.  Each run is guarded by a
@@ -39,6 +48,7 @@ import numpy as np
 from flpee_opt.config import load_model
 from flpee_opt.model import build_engine
 from flpee_opt.periodic import PSSOptions, periodic_steady_state
+from flpee_opt.periodic.pss import resolve
 from flpee_opt.simulate import Simulator
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -97,8 +107,10 @@ class SteppingRun:
     error: str | None = None
 
 
-def time_stepping(engine, ref: np.ndarray, max_cycles: int, limit_s: float) -> SteppingRun:
-    """Honest time-stepping from the initial state until the section state matches ``ref``."""
+def time_stepping(engine, ref: np.ndarray, max_cycles: int, limit_s: float, p: np.ndarray | None = None,
+                  x_start: np.ndarray | None = None, u_start: np.ndarray | None = None) -> SteppingRun:
+    """Honest time-stepping from the initial state (or ``x_start``, ``u_start``) until the section state
+    matches ``ref``."""
     stamps: list[float] = []
     sections: list[tuple[float, np.ndarray]] = []
     t_offset = 0.0
@@ -108,8 +120,8 @@ def time_stepping(engine, ref: np.ndarray, max_cycles: int, limit_s: float) -> S
     t0 = time.perf_counter()
     try:
         with time_limit(limit_s):
-            sim = Simulator(engine)
-            x0 = u0 = None
+            sim = Simulator(engine, p)
+            x0, u0 = x_start, u_start
             tol = None
             while True:
                 n_before = len(stamps)
@@ -179,6 +191,32 @@ def timed_pss(engine, options: PSSOptions | None, limit_s: float):
     return result, time.perf_counter() - t0, None
 
 
+def continuation(engine, previous, args) -> tuple[float | None, float | None, int | None] | None:
+    """(c): warm-started collocation vs time-stepping from the previous cycle, after a heater step."""
+    if previous is None or previous.verdict != "cycle":
+        return None
+    path = "chambers.heater.wall.temperature"
+    p_new = engine.with_params({path: engine.param_value(path, previous.p) + args.step_kelvin})
+    walls, result = [], None
+    for _ in range(args.repeat):
+        t0 = time.perf_counter()
+        result = resolve(previous, p_new, PSSOptions())
+        walls.append(time.perf_counter() - t0)
+    if result is None or result.verdict != "cycle":
+        print(f"  continuation: warm start failed ({getattr(result, 'message', 'left its schedule')}); skipped")
+        return None
+    print(f"  continuation +{args.step_kelvin:g} K: warm-started collocation {min(walls):.3f} s, IPOPT "
+          f"{result.collocation.status} in {result.collocation.iterations} iterations, period "
+          f"{result.collocation.period * 1e3:.4f} ms (was {previous.collocation.period * 1e3:.4f} ms)", flush=True)
+    runs = [time_stepping(engine, result.collocation.x0, args.max_cycles, args.time_limit, p=p_new,
+                          x_start=previous.collocation.x0, u_start=previous.collocation.u[0])
+            for _ in range(args.repeat)]
+    best = min((s for s in runs if s.wall_to_match_s is not None), key=lambda s: s.wall_to_match_s, default=None)
+    print(f"  continuation: time-stepping from the previous cycle {fmt(best.wall_to_match_s if best else None, '.2f')} s,"
+          f" {fmt(best.cycles_to_match if best else None, 'd')} cycles to match", flush=True)
+    return min(walls), best.wall_to_match_s if best else None, best.cycles_to_match if best else None
+
+
 def fmt(value: float | None, spec: str = ".2f", unit: str = "") -> str:
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         width = "".join(ch for ch in spec.split(".")[0] if ch.isdigit())
@@ -193,6 +231,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeat", type=int, default=2, help="repetitions of every timing; the minimum is kept")
     ap.add_argument("--max-cycles", type=int, default=5000, help="cycle limit of the time-stepping")
     ap.add_argument("--time-limit", type=float, default=900.0, help="wall-time limit of one run (s)")
+    ap.add_argument("--step-kelvin", type=float, default=2.0, help="heater temperature step of the continuation")
     args = ap.parse_args(argv)
 
     print("PSS (collocation) vs time-stepping benchmark")
@@ -218,7 +257,7 @@ def main(argv: list[str] | None = None) -> int:
             full.append((wall, r, err))
             print(f"  [{rep + 1}] PSS default        {wall:8.2f} s  "
                   f"{r.verdict + ': ' + r.message if r else 'ERROR: ' + err}", flush=True)
-            r2, wall2, err2 = timed_pss(engine, PSSOptions(floquet=False, shooting_check=False), args.time_limit)
+            r2, wall2, err2 = timed_pss(engine, PSSOptions(floquet=False), args.time_limit)
             fast.append((wall2, r2, err2))
             print(f"  [{rep + 1}] PSS no Floquet     {wall2:8.2f} s  "
                   f"{r2.verdict + ': ' + r2.message if r2 else 'ERROR: ' + err2}", flush=True)
@@ -238,7 +277,8 @@ def main(argv: list[str] | None = None) -> int:
         best_fast = min((x for x in fast if x[1] is not None), key=lambda x: x[0], default=None)
         matched = [s for s in steps if s.wall_to_match_s is not None]
         best_step = min(matched, key=lambda s: s.wall_to_match_s, default=None)
-        rows.append((engine.config.name, build_s, best_full, best_fast, best_step, steps))
+        cont = continuation(engine, best_full[1] if best_full else None, args) if best_full else None
+        rows.append((engine.config.name, build_s, best_full, best_fast, best_step, steps, cont))
 
         if best_full is not None:
             res = best_full[1]
@@ -272,20 +312,28 @@ def main(argv: list[str] | None = None) -> int:
     head = f"{'engine':<10} {'build':>7} {'PSS':>8} {'PSS-noFl':>9} {'stepping':>9} {'cycles':>7} {'sim. time':>10}"
     print(head)
     print("-" * len(head))
-    for name, build_s, bf, bq, bs, _ in rows:
+    for name, build_s, bf, bq, bs, _, _ in rows:
         print(f"{name:<10} {build_s:7.3f} {fmt(bf[0] if bf else None, '8.2f')} {fmt(bq[0] if bq else None, '9.2f')} "
               f"{fmt(bs.wall_to_match_s if bs else None, '9.2f')} {fmt(bs.cycles_to_match if bs else None, '7d')} "
               f"{fmt(bs.simulated_time_to_match_s if bs else None, '9.1f', 's')}")
     print()
     print(f"Ratio time-stepping (to {MATCH_TOLERANCE:g}) / collocation PSS:")
-    for name, _, bf, bq, bs, steps in rows:
+    for name, _, bf, bq, bs, steps, cont in rows:
+        if cont is not None:
+            wall_c, wall_s, cyc = cont
+            ratio = f"{wall_s / wall_c:.1f}x" if wall_c and wall_s else "n/a"
+            print(f"  {name} continuation step (+{args.step_kelvin:g} K heater): stepping {fmt(wall_s, '.2f')} s "
+                  f"({fmt(cyc, 'd')} cycles) / warm-started collocation {fmt(wall_c, '.3f')} s = {ratio}")
         if bs is None or bf is None:
             why = "; ".join(s.error or f"never matched (best distance {s.best_distance:.2e})" for s in steps) \
                 or "no reference cycle"
             print(f"  {name}: n/a ({why})")
             continue
-        fast = f", {bs.wall_to_match_s / bq[0]:.2f}x vs PSS without Floquet/shooting" if bq else ""
-        print(f"  {name}: {bs.wall_to_match_s / bf[0]:.2f}x vs default PSS{fast}")
+        fast = f", {bs.wall_to_match_s / bq[0]:.2f}x vs PSS without Floquet" if bq else ""
+        n_warm = bf[1].warmup_cycles
+        bound = f" (bound from cycle counts {bs.cycles_to_match}/{n_warm} = {bs.cycles_to_match / n_warm:.1f}x)" \
+            if n_warm else ""
+        print(f"  {name}: {bs.wall_to_match_s / bf[0]:.2f}x vs default PSS{fast}{bound}")
     return 0
 
 

@@ -201,7 +201,7 @@ def pss(
     shooting_check: Annotated[bool, typer.Option(help="Cross-check by Newton shooting on the exact flow "
                                                       "(CVODES sensitivities; ~1-3 s more)")] = False,
     plots: Annotated[bool, typer.Option(help="Write PNG plots")] = True,
-    verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Show IPOPT's iterations")] = False,
+    verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Show the solver's iterations")] = False,
 ) -> None:
     """Periodic steady state of MODEL by direct collocation (free period, periodicity, stability)."""
     from .periodic.pss import PSSOptions, periodic_steady_state

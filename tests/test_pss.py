@@ -57,7 +57,7 @@ def test_collocation_matches_time_stepping(engine_cycles):
         if "indicated_work_j" in values:
             assert got["chambers"][chamber]["indicated_work_j"] == pytest.approx(values["indicated_work_j"], rel=5e-3)
     # the solver reports what it did, and the cycle is a stable one
-    assert got["solver"]["status"] == "Solve_Succeeded"
+    assert got["solver"]["status"] == "Newton_Converged" and got["solver"]["nlp_solver"] == "newton"
     assert got["solver"]["max_collocation_defect"] < 1e-8
     assert got["stability"]["stable"] is True
     # the cycle conserves mass exactly (linear invariant of the scheme) and energy to the truncation error
@@ -81,6 +81,30 @@ def test_floquet_multiplier_matches_perturbation_decay(engine_cycles):
     sel = (k >= 20) & (k <= 40)  # past the faster modes (next multiplier ~0.84: (0.84/0.95)^20 < 0.1)
     rate = math.exp(np.polyfit(k[sel], np.log(dist[sel]), 1)[0])
     assert rate == pytest.approx(radius, rel=1e-2)
+
+
+def test_newton_jacobian_and_solution_match_casadi_and_ipopt(engine_cycles):
+    """The assembled sparse Jacobian of the Newton solver equals CasADi's automatic derivative of the same
+    constraints (at the solution and at a perturbed point), and IPOPT from the same guess reaches the same
+    cycle (a second solver)."""
+    import casadi as ca
+
+    name, engine, _, pss = engine_cycles
+    problem, col = pss.problem, pss.collocation
+    nlp = problem._nlp
+    autodiff = ca.Function("J", [nlp["x"], nlp["p"]], [ca.jacobian(nlp["g"], nlp["x"])])
+    rng = np.random.default_rng(1)
+    for w in (col.w, col.w * (1.0 + 1e-3 * rng.standard_normal(col.w.size))):
+        ref = autodiff(w, pss.p).sparse()
+        assert abs(problem.jacobian(w, pss.p) - ref).max() <= 1e-12 * abs(ref).max()
+    x_start = col.x0.copy()
+    x_start[engine.state_index("tank.m")] *= 1.001  # the exact trajectory from a slightly wrong start
+    guess = problem.guess_by_integration(Simulator(engine), x_start, col.durations, pss.p)
+    by_ipopt = problem.solve(pss.p, guess, method="ipopt")
+    by_newton = problem.solve(pss.p, guess, method="newton")
+    assert by_ipopt.success and by_newton.success, (by_ipopt.status, by_newton.status)
+    assert by_newton.period == pytest.approx(by_ipopt.period, rel=1e-9)
+    assert np.max(np.abs(by_newton.x0 - by_ipopt.x0)) < 1e-6
 
 
 def test_collocation_multipliers_match_exact_flow(engine_cycles):

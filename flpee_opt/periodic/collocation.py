@@ -14,8 +14,10 @@ parameters (design variables).  Equations, with f the engine's right-hand side i
     g_end(X at the end of phase j) = 0  or  tau_j - tau_i = delay      phase ends (events)
     X_K = X_0                                              periodicity (all states)
 
-Without design variables the system is square and IPOPT solves it as a root-finding problem with a zero
-objective.  The NLP is built once per schedule and mesh and reused for new parameter values
+Without design variables the system is square: it is solved by damped Newton with the exact sparse
+Jacobian (assembled from the mapped per-point derivatives df/dx and the constant linear relations,
+factorised by SuperLU), and by IPOPT (zero objective) if Newton fails.  With design variables and an
+objective IPOPT solves the NLP.  The NLP is built once per schedule and mesh and reused for new parameter values
 (continuation) and new guesses.
 """
 
@@ -76,6 +78,7 @@ class CollocationSolution:
     mesh: dict[str, Any] = field(default_factory=dict)
     free_values: dict[str, float] = field(default_factory=dict)
     objective: float = 0.0
+    solver: str = "ipopt"  # 'newton' or 'ipopt': which solver produced the solution
     p_nlp: np.ndarray | None = None  # the NLP parameter vector of the solve (all parameter values)
     monodromy: np.ndarray | None = None  # linearised Poincare map of the discretised cycle (scaled states)
     multipliers: np.ndarray = field(default_factory=lambda: np.zeros(0))  # its eigenvalues (Floquet)
@@ -102,6 +105,7 @@ class CollocationProblem:
                  ipopt_options: dict[str, Any] | None = None, verbose: bool = False, symbolic: str = "MX") -> None:
         self.engine = engine
         self.schedule = schedule
+        self.verbose = verbose
         self.degree = degree
         self.scheme = scheme
         nx, npar = engine.x.numel(), engine.p.numel()
@@ -206,11 +210,13 @@ class CollocationProblem:
             # so the Lagrangian Hessian is not needed (and not generated, which keeps the build fast)
             opts["ipopt.hessian_approximation"] = "limited-memory"
         opts.update(ipopt_options or {})
-        self.solver = ca.nlpsol("pss", "ipopt", {"x": w, "g": g, "f": f, "p": P}, opts)
+        self._nlp = {"x": w, "g": g, "f": f, "p": P}
+        self._ipopt_options = opts
+        self._ipopt: ca.Function | None = None  # built on first use (Newton solves square problems without it)
         self._unpack = ca.Function("unpack", [w], [X, XC, theta, Z])
         self._q = ca.Function("q", [w, P], [q_intervals])
         self._g_fn = ca.Function("g", [w, P], [g])
-        self._jac_g = None  # IPOPT's constraint Jacobian, fetched on first use (Floquet)
+        self._newton_setup(engine, U, S, A0, A1, D1, D[0], ends, g_end, w, P)
 
         # bounds: durations non-negative, masses and temperatures positive, free parameters in range
         lbx = -np.inf * np.ones(self.n_w)
@@ -231,6 +237,142 @@ class CollocationProblem:
         self.mesh = {"scheme": scheme, "degree": degree, "intervals": K, "intervals_per_phase": counts.tolist(),
                      "phases": M}
 
+    @property
+    def solver(self) -> ca.Function:
+        """The IPOPT solver of the NLP (built on first use)."""
+        if self._ipopt is None:
+            self._ipopt = ca.nlpsol("pss", "ipopt", self._nlp, self._ipopt_options)
+        return self._ipopt
+
+    # --- Newton on the square system -------------------------------------------------------------------
+    def _newton_setup(self, engine: Engine, U: np.ndarray, S: np.ndarray, A0, A1, D1, D0: float,
+                      ends: np.ndarray, g_end: list, w, P) -> None:
+        """Pieces of the exact constraint Jacobian dg/dw: a constant sparse part (the linear collocation,
+        continuity and periodicity relations) plus the state-dependent blocks -h_i df/dx at every collocation
+        point, -f_i dh_i/dtheta, and the phase-end rows (small CasADi function).  ``jacobian`` assembles it;
+        tests check it against CasADi's automatic derivative of the same g."""
+        import scipy.sparse as sps
+
+        nx, K, d, M = self.nx, self.K, self.degree, self.schedule.n_phases
+        n_pts = K * d
+        xs, us, ps = ca.SX.sym("x", nx), ca.SX.sym("u", engine.u.numel()), ca.SX.sym("p", engine.p.numel())
+        f = engine.rhs(xs, us, ps)
+        jac = ca.jacobian(f, xs)
+        point = ca.Function("point", [xs, us, ps], [f, jac])
+        self._point_map = point.map(n_pts)
+        rows_b, cols_b = jac.sparsity().get_triplet()
+        rows_b, cols_b = np.asarray(rows_b), np.asarray(cols_b)
+        nnz_b = rows_b.size
+        i_pts = np.repeat(np.arange(n_pts), nnz_b)
+        n_X = nx * (K + 1)
+        self._jf_rows = i_pts * nx + np.tile(rows_b, n_pts)
+        self._jf_cols = n_X + i_pts * nx + np.tile(cols_b, n_pts)
+        k_of_point = np.repeat(np.arange(K), d)
+        j_of_point = self.phase_of[k_of_point]
+        self._h_factor = self.T_ref * S[k_of_point, j_of_point]  # dh_i/dtheta_j of the point's interval
+        self._phase_of_point = j_of_point
+        theta0 = n_X + nx * n_pts
+        self._th_rows = (np.arange(n_pts)[:, None] * nx + np.arange(nx)[None, :]).ravel()
+        self._th_cols = np.repeat(theta0 + j_of_point, nx)
+        self._U_points = U
+
+        def kron_eye(A) -> sps.csr_matrix:
+            return sps.kron(sps.csr_matrix(np.asarray(ca.DM(A))), sps.identity(nx), format="csr")
+
+        n_coll, n_cont = nx * n_pts, nx * K
+        eye_K = sps.identity(nx * K, format="csr")
+        shift = sps.hstack([sps.csr_matrix((nx * K, nx)), eye_K])
+        first = sps.hstack([eye_K, sps.csr_matrix((nx * K, nx))])
+        blocks = [
+            [sps.hstack([kron_eye(np.asarray(ca.DM(A0)).T), sps.csr_matrix((n_coll, nx))]),
+             kron_eye(np.asarray(ca.DM(A1)).T), None],
+            [shift - D0 * first, -kron_eye(np.asarray(ca.DM(D1)).T), None],
+            [sps.csr_matrix((M, n_X)), None, sps.csr_matrix((M, M))],
+            [sps.hstack([-sps.identity(nx), sps.csr_matrix((nx, nx * (K - 1))), sps.identity(nx)]), None, None],
+        ]
+        self._J_const = sps.bmat(blocks, format="csr", dtype=float)
+        assert self._J_const.shape == (self.n_g, self.n_w - len(self.free_idx))
+        self._end_row0 = n_coll + n_cont
+        self._jac_end = ca.Function("jac_end", [w, P], [ca.jacobian(ca.vertcat(*g_end), w)])
+
+    def jacobian(self, w: np.ndarray, p: np.ndarray):
+        """Exact dg/dw at (w, p) as a scipy CSC matrix (square problems: no design variables)."""
+        import scipy.sparse as sps
+
+        if self.free_idx:
+            raise ValueError("the assembled Jacobian is for square problems (no free parameters)")
+        X, XC, theta, _ = self._unpack(w)
+        F, JF = self._point_map(XC, ca.DM(self._U_points), p)
+        F = np.asarray(F)
+        jf = np.asarray(JF.nonzeros())
+        theta = np.asarray(theta).ravel()
+        h_points = self._h_factor * theta[self._phase_of_point]  # interval length at every point
+        vals_jf = -np.repeat(h_points, jf.size // h_points.size) * jf
+        vals_th = -(F * self._h_factor[None, :]).ravel(order="F")
+        end_coo = self._jac_end(w, p).sparse().tocoo()
+        rows = np.concatenate([self._jf_rows, self._th_rows, self._end_row0 + end_coo.row])
+        cols = np.concatenate([self._jf_cols, self._th_cols, end_coo.col])
+        vals = np.concatenate([vals_jf, vals_th, end_coo.data])
+        J_var = sps.csr_matrix((vals, (rows, cols)), shape=self._J_const.shape)
+        return (self._J_const + J_var).tocsc()
+
+    def residual(self, w: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """The constraint vector g(w, p) of the NLP."""
+        return np.asarray(self._g_fn(w, p)).ravel()
+
+    def solve_newton(self, p: np.ndarray, w0: np.ndarray, max_iter: int = 15, tol: float = 1e-10,
+                     ) -> tuple[np.ndarray, str, int, bool]:
+        """Damped Newton on the square system g(w) = 0 with the assembled sparse Jacobian (SuperLU).
+
+        A step that would take a mass, a temperature or a phase duration through its bound is bent to halve
+        the distance to the bound (projection); the step is halved until |g|_2^2 decreases by the Armijo condition (at most 20 halvings); converged
+        when max|g| <= tol, or when max|g| <= 100 tol stops falling (round-off floor of the LU solve).  Returns (w, status, iterations,
+        converged); the status names the reason of a failure.
+        """
+        import scipy.sparse.linalg as spla
+
+        w = np.asarray(w0, dtype=float).copy()
+        g = self.residual(w, p)
+        merit = float(g @ g)  # the Newton step is a descent direction of |g|_2^2 (Armijo line search)
+        lb = self.lbx[: w.size]
+        for it in range(max_iter):
+            if np.max(np.abs(g)) <= tol:
+                return w, "Newton_Converged", it, True
+            try:
+                dw = spla.splu(self.jacobian(w, p)).solve(-g)
+            except RuntimeError as exc:
+                return w, f"Newton_Singular_Jacobian ({exc})", it, False
+            if not np.all(np.isfinite(dw)):
+                return w, "Newton_Nonfinite_Step", it, False
+            alpha = 1.0
+            bounded = np.isfinite(lb)
+            for _ in range(21):
+                # a step beyond a bound (a phase duration or a mass through zero) is bent to halve the
+                # distance to that bound instead of cutting the whole step (which would stall Newton)
+                w_try = w + alpha * dw
+                w_try[bounded] = np.maximum(w_try[bounded], lb[bounded] + 0.5 * (w[bounded] - lb[bounded]))
+                g_try = self.residual(w_try, p)
+                merit_try = float(g_try @ g_try)
+                if np.isfinite(merit_try) and merit_try <= (1.0 - 2e-4 * alpha) * merit:
+                    break
+                alpha *= 0.5
+            else:
+                if np.max(np.abs(g)) <= 1e3 * tol:  # round-off floor reached
+                    return w, "Newton_Converged", it, True
+                return w, f"Newton_Line_Search_Failed (max|g| {np.max(np.abs(g)):.2e})", it, False
+            previous = np.max(np.abs(g))
+            w, g, merit = w_try, g_try, merit_try
+            if np.max(np.abs(g)) <= 100.0 * tol and np.max(np.abs(g)) > 0.5 * previous:
+                # no longer quadratic near 1e-10: the round-off floor of the LU solve (ill-conditioned
+                # Jacobian, e.g. symmetric columns reaching their dead centres together)
+                return w, f"Newton_Converged (round-off floor, max|g| {np.max(np.abs(g)):.1e})", it + 1, True
+            if self.verbose:
+                print(f"Newton {it + 1:3d}: max|g| {np.max(np.abs(g)):.3e}, step {alpha:.3g}, "
+                      f"max|dw| {np.max(np.abs(dw)):.3e}")
+        if np.max(np.abs(g)) <= tol:
+            return w, "Newton_Converged", max_iter, True
+        return w, f"Newton_Maximum_Iterations (max|g| {np.max(np.abs(g)):.2e})", max_iter, False
+
     def floquet(self, sol: CollocationSolution) -> tuple[np.ndarray, np.ndarray]:
         """Monodromy matrix and Floquet multipliers of a solved cycle, from the collocation equations.
 
@@ -249,11 +391,11 @@ class CollocationProblem:
         import scipy.sparse as sps
         import scipy.sparse.linalg as spla
 
-        if self._jac_g is None:
-            self._jac_g = self.solver.get_function("nlp_jac_g")
-        out = self._jac_g(sol.w, sol.p_nlp)
-        J = out[-1] if isinstance(out, (list, tuple)) else out
-        J = J.tocsc() if hasattr(J, "tocsc") else sps.csc_matrix(J)
+        if self.free_idx:
+            J = self.solver.get_function("nlp_jac_g")(sol.w, sol.p_nlp)[-1]
+            J = J.tocsc() if hasattr(J, "tocsc") else sps.csc_matrix(J)
+        else:
+            J = self.jacobian(sol.w, sol.p_nlp)
         nx, K = self.nx, self.K
         n_z_free = len(self.free_idx)
         rows = np.arange(self.n_g - nx)  # every equation but periodicity (the last nx)
@@ -315,15 +457,39 @@ class CollocationProblem:
             z0[j] = p[i] / self.free_scale[j]
         return np.concatenate([Xg.ravel(order="F"), XCg.ravel(order="F"), durations / self.T_ref, z0])
 
-    def solve(self, p: np.ndarray, w0: np.ndarray, lam_g0: np.ndarray | None = None) -> CollocationSolution:
+    def solve(self, p: np.ndarray, w0: np.ndarray, lam_g0: np.ndarray | None = None,
+              method: str = "auto") -> CollocationSolution:
+        """Solve for the cycle from the guess ``w0``.
+
+        ``method``: 'newton' (square problems: damped Newton with the exact sparse Jacobian), 'ipopt', or
+        'auto' (Newton for square problems, IPOPT if Newton fails or for design problems).  The result's
+        ``status`` names the solver that produced it and, after a fallback, why Newton failed.
+        """
+        if method not in ("auto", "newton", "ipopt"):
+            raise ValueError(f"method {method!r}: allowed values are 'auto', 'newton' and 'ipopt'")
+        square = not self.free_idx and self.objective is None
+        if method == "newton" and not square:
+            raise ValueError("method 'newton' needs a square problem (no free parameters, no objective)")
         t0 = time.perf_counter()
-        args = dict(x0=w0, p=p, lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg)
-        if lam_g0 is not None:
-            args["lam_g0"] = lam_g0
-        sol = self.solver(**args)
+        newton_note = ""
+        solved = None
+        if square and method in ("auto", "newton"):
+            w, status, iterations, ok = self.solve_newton(p, w0)
+            if ok or method == "newton":
+                solved = (w, status, iterations, ok, np.zeros(self.n_g), "newton", 0.0)
+            else:
+                newton_note = f" (after Newton: {status} in {iterations} iterations)"
+        if solved is None:
+            args = dict(x0=w0, p=p, lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg)
+            if lam_g0 is not None:
+                args["lam_g0"] = lam_g0
+            sol = self.solver(**args)
+            stats = self.solver.stats()
+            solved = (np.asarray(sol["x"]).ravel(), stats.get("return_status", "unknown") + newton_note,
+                      int(stats.get("iter_count", -1)), bool(stats.get("success", False)),
+                      np.asarray(sol["lam_g"]).ravel(), "ipopt", float(sol["f"]))
+        w, status, iterations, converged, lam_g, solver_name, objective_value = solved
         wall = time.perf_counter() - t0
-        stats = self.solver.stats()
-        w = np.asarray(sol["x"]).ravel()
         X, XC, theta, Z = (np.asarray(a) for a in self._unpack(w))
         durations = theta.ravel() * self.T_ref
         defect = float(np.max(np.abs(np.asarray(self._g_fn(w, p)).ravel())))
@@ -356,12 +522,11 @@ class CollocationProblem:
         xs.append(X[:, self.K])
         us.append(self.schedule.modes[-1])
         qs.append(q_acc.copy())
-        status = stats.get("return_status", "unknown")
-        success = bool(stats.get("success", False)) and defect < 1e-6
+        success = converged and defect < 1e-6
         return CollocationSolution(
-            success=success, status=status, iterations=int(stats.get("iter_count", -1)), wall_time_s=wall,
+            success=success, status=status, iterations=iterations, wall_time_s=wall, solver=solver_name,
             durations=durations, t=np.array(ts), x=np.array(xs), u=np.array(us), q=np.array(qs),
-            x0=X[:, 0].copy(), max_defect=defect, p=p_used, w=w, lam_g=np.asarray(sol["lam_g"]).ravel(),
+            x0=X[:, 0].copy(), max_defect=defect, p=p_used, w=w, lam_g=lam_g,
             mesh=dict(self.mesh), free_values={path: float(p_used[i]) for path, i in zip(self.free, self.free_idx)},
-            objective=float(sol["f"]), p_nlp=np.asarray(p, dtype=float).copy(),
+            objective=objective_value, p_nlp=np.asarray(p, dtype=float).copy(),
         )

@@ -10,7 +10,8 @@
    never returned as a cycle.
 2. **Schedule** of the last simulated cycle (phases, modes, the events that end them).
 3. **Collocation** on the event-aligned multi-phase mesh (``collocation.CollocationProblem``), warm-started
-   with the exact trajectory integrated through the schedule.
+   with the exact trajectory integrated through the schedule; the square system is solved by damped Newton
+   with the exact sparse Jacobian, IPOPT taking over when Newton fails.
 4. **Consistency** of the solution with its schedule (check-valve lifts inside their regimes, the sliding
    direction of each column, no acting level crossing inside a phase); if violated, the schedule is
    re-derived by simulating one cycle from the solution and the solve repeated.
@@ -110,7 +111,9 @@ class PSSResult:
         out["wall_time_s"] = float(sum(self.timings.values()))
         col = self.collocation
         out["solver"] = {
-            "method": "direct collocation, event-aligned multi-phase mesh, IPOPT",
+            "method": "direct collocation, event-aligned multi-phase mesh, " + (
+                "damped Newton with the exact sparse Jacobian (SuperLU)" if col and col.solver == "newton" else "IPOPT"),
+            "nlp_solver": col.solver if col else None,
             "status": col.status if col else None,
             "iterations": col.iterations if col else None,
             "wall_time_s": col.wall_time_s if col else None,
@@ -310,7 +313,7 @@ def solve_from_run(engine: Engine, p: np.ndarray, sim: Simulator, run: Simulatio
         result = PSSResult("cycle" if sol.success else "failed", "", engine, p, schedule=schedule, collocation=sol,
                            warmup=run, timings=timings, warmup_cycles=cycles, problem=problem)
         if not sol.success:
-            result.message = (f"collocation failed: IPOPT status {sol.status} after {sol.iterations} iterations, "
+            result.message = (f"collocation failed: {sol.solver} status {sol.status} after {sol.iterations} iterations, "
                               f"max defect {sol.max_defect:.2e} (hint: increase the number of intervals, or "
                               "simulate longer before solving with a larger warmup_cycles)")
             return result
@@ -354,26 +357,46 @@ def finish(result: PSSResult, options: PSSOptions) -> PSSResult:
             result.shooting.monodromy, result.shooting.multipliers = shooting.floquet(z, p)
         timings["shooting_s"] = time.perf_counter() - t0
     result.verdict = "cycle"
-    result.message = (f"periodic cycle: {sol.period * 1e3:.4g} ms, IPOPT {sol.status} in {sol.iterations} "
+    result.message = (f"periodic cycle: {sol.period * 1e3:.4g} ms, {sol.solver} {sol.status} in {sol.iterations} "
                       f"iterations, max defect {sol.max_defect:.1e}{note}")
     if result.stable is False:
         result.message += " -- UNSTABLE (largest Floquet multiplier outside the unit circle)"
     return result
 
 
-def resolve(previous: PSSResult, p: np.ndarray, options: PSSOptions) -> PSSResult | None:
+def resolve(previous: PSSResult, p: np.ndarray, options: PSSOptions, max_substeps: int = 8) -> PSSResult | None:
     """Warm start at new parameter values with the previous schedule, mesh and solution (continuation).
 
-    Returns None when the previous solution cannot be continued (no solution, solve failed, or the new
-    solution leaves the schedule): the caller then runs the full pipeline.
+    The solve starts from the previous solution; if it fails, the parameter change is split into 2, 4, ...
+    up to ``max_substeps`` equal sub-steps, each warm-started from the last (natural-parameter
+    continuation with step halving).  Returns None when the previous solution cannot be continued (no
+    solution, every subdivision failed, or the new solution leaves the schedule): the caller then runs the
+    full pipeline.
     """
     if previous.problem is None or previous.collocation is None or not previous.converged:
         return None
+    problem, schedule, engine = previous.problem, previous.schedule, previous.engine
+    p_old, p_new = np.asarray(previous.p, dtype=float), np.asarray(p, dtype=float)
     t0 = time.perf_counter()
-    sol = previous.problem.solve(p, previous.collocation.w, previous.collocation.lam_g)
+    sol = None
+    n = 1
+    while n <= max_substeps:
+        w, ok = previous.collocation.w, True
+        for k in range(1, n + 1):
+            sol = problem.solve(p_old + (p_new - p_old) * k / n, w, method="newton" if k < n else "auto")
+            if not sol.success or check_consistency(engine, schedule, sol):
+                ok = False
+                break
+            w = sol.w
+        if ok:
+            break
+        n *= 2
     timings = {"solve_s": time.perf_counter() - t0}
-    if not sol.success or check_consistency(previous.engine, previous.schedule, sol):
+    if sol is None or n > max_substeps:
         return None
-    result = PSSResult("cycle", "", previous.engine, p, schedule=previous.schedule, collocation=sol,
-                       timings=timings, problem=previous.problem)
-    return finish(result, options)
+    result = PSSResult("cycle", "", engine, p_new, schedule=schedule, collocation=sol, timings=timings,
+                       problem=problem)
+    result = finish(result, options)
+    if n > 1:
+        result.message += f" (continued in {n} sub-steps)"
+    return result

@@ -74,7 +74,7 @@ def pss_sweep(engine: Engine, spec: SweepSpec, options: PSSOptions | None = None
             "efficiency": summary.get("efficiency"),
             "spectral_radius": summary.get("stability", {}).get("spectral_radius"),
             "stable": summary.get("stability", {}).get("stable"),
-            "ipopt_status": summary["solver"]["status"],
+            "solver_status": summary["solver"]["status"],
             "iterations": summary["solver"]["iterations"],
             "wall_time_s": summary["wall_time_s"],
             "message": result.message,
