@@ -21,10 +21,8 @@ Run:  python benchmarks/pss_random_designs.py --n 50 --seed 0 [--jobs 2]
 from __future__ import annotations
 
 import argparse
-import contextlib
 import math
 import multiprocessing as mp
-import signal
 import sys
 import time
 import traceback
@@ -33,45 +31,11 @@ from typing import Any
 
 import numpy as np
 import yaml
+from _common import code_version, time_limit  # benchmarks/ is on sys.path when run as a script
 
 ROOT = Path(__file__).resolve().parents[1]
 PERIOD_TOL = 2e-3
 POWER_TOL = 1e-2
-
-
-def code_version() -> str:
-    """git commit of the checkout and whether flpee_opt has uncommitted changes (the code measured)."""
-    import subprocess
-    try:
-        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True,
-                              check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "flpee_opt"], cwd=ROOT, capture_output=True,
-                               text=True, check=True).stdout.rstrip("\n")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown (not a git checkout)"
-    return head + (" + uncommitted changes in flpee_opt: " + ", ".join(line[3:] for line in dirty.splitlines())
-                   if dirty else "")
-
-
-class TimeLimit(Exception):
-    """A run exceeded its wall-time limit."""
-
-
-@contextlib.contextmanager
-def time_limit(seconds: float):
-    """Raise ``TimeLimit`` in the main thread after ``seconds`` of wall time (SIGALRM)."""
-    def handler(signum, frame):
-        raise TimeLimit(f"exceeded the wall-time limit of {seconds:g} s")
-
-    old = signal.signal(signal.SIGALRM, handler)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
-    try:
-        yield
-    finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, old)
-
-
 def load_bounds(path: Path) -> dict[str, Any]:
     data = yaml.safe_load(path.read_text())
     for entry in data["parameters"]:

@@ -34,9 +34,7 @@ Run:  python benchmarks/pss_vs_timestepping.py [--engines u_engine w_engine] [--
 from __future__ import annotations
 
 import argparse
-import contextlib
 import math
-import signal
 import sys
 import time
 import traceback
@@ -44,6 +42,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from _common import TimeLimit, code_version, time_limit  # benchmarks/ is on sys.path when run as a script
 
 from flpee_opt.config import load_model
 from flpee_opt.model import build_engine
@@ -53,41 +52,6 @@ from flpee_opt.simulate import Simulator
 
 ROOT = Path(__file__).resolve().parents[1]
 MATCH_TOLERANCE = 1e-4
-
-
-def code_version() -> str:
-    """git commit of the checkout and whether flpee_opt has uncommitted changes (the code measured)."""
-    import subprocess
-    try:
-        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True,
-                              check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "flpee_opt"], cwd=ROOT, capture_output=True,
-                               text=True, check=True).stdout.rstrip("\n")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown (not a git checkout)"
-    return head + (" + uncommitted changes in flpee_opt: " + ", ".join(line[3:] for line in dirty.splitlines())
-                   if dirty else "")
-
-
-class TimeLimit(Exception):
-    """A run exceeded its wall-time limit."""
-
-
-@contextlib.contextmanager
-def time_limit(seconds: float):
-    """Raise ``TimeLimit`` in the main thread after ``seconds`` of wall time (SIGALRM)."""
-    def handler(signum, frame):
-        raise TimeLimit(f"exceeded the wall-time limit of {seconds:g} s")
-
-    old = signal.signal(signal.SIGALRM, handler)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
-    try:
-        yield
-    finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, old)
-
-
 def distance(x: np.ndarray, ref: np.ndarray) -> float:
     """Max abs difference of scaled states, relative to max(max |ref|, 1)."""
     return float(np.max(np.abs(np.asarray(x) - ref)) / max(float(np.max(np.abs(ref))), 1.0))
@@ -205,7 +169,7 @@ def continuation(engine, previous, args) -> tuple[float | None, float | None, in
     if result is None or result.verdict != "cycle":
         print(f"  continuation: warm start failed ({getattr(result, 'message', 'left its schedule')}); skipped")
         return None
-    print(f"  continuation +{args.step_kelvin:g} K: warm-started collocation {min(walls):.3f} s, IPOPT "
+    print(f"  continuation +{args.step_kelvin:g} K: warm-started collocation {min(walls):.3f} s, {result.collocation.solver} "
           f"{result.collocation.status} in {result.collocation.iterations} iterations, period "
           f"{result.collocation.period * 1e3:.4f} ms (was {previous.collocation.period * 1e3:.4f} ms)", flush=True)
     runs = [time_stepping(engine, result.collocation.x0, args.max_cycles, args.time_limit, p=p_new,

@@ -301,7 +301,7 @@ class CollocationProblem:
 
         if self.free_idx:
             raise ValueError("the assembled Jacobian is for square problems (no free parameters)")
-        X, XC, theta, _ = self._unpack(w)
+        _, XC, theta, _ = self._unpack(w)
         F, JF = self._point_map(XC, ca.DM(self._U_points), p)
         F = np.asarray(F)
         jf = np.asarray(JF.nonzeros())
