@@ -485,7 +485,7 @@ def check_valve_opening(lift, regime, width):
     """Open fraction of a check valve from its lift s = (dp - dp_crack)/(dp_full - dp_crack).
 
     The sharp law is min(max(s, 0), 1).  ``regime`` selects how it is evaluated: 0 closed, 1 opening
-    (fraction s), 2 fully open, so that within a phase of the simulator or of the multi-phase
+    (fraction max(s, 0)), 2 fully open, so that within a phase of the simulator or of the multi-phase
     collocation the law is smooth and the kinks lie on phase boundaries; -1 uses the smoothed law
     ``smooth_clip01(s, width)`` everywhere (for formulations without check-valve events).  The selection
     uses the Lagrange polynomials of the nodes -1, 0, 1, 2, exact for these integer values.
@@ -494,7 +494,10 @@ def check_valve_opening(lift, regime, width):
     smooth_part = -r * (r - 1.0) * (r - 2.0) / 6.0
     ramp_part = -(r + 1.0) * r * (r - 2.0) / 2.0
     open_part = (r + 1.0) * r * (r - 1.0) / 6.0
-    return smooth_part * smooth_clip01(lift, width) + ramp_part * lift + open_part
+    # the opening fraction is max(s, 0): within its phase s >= 0 and the law is smooth; past the closing
+    # event, before the simulator has located it, a negative s would be a negative area (flow against the
+    # pressure difference, an explosive instability that makes CVODES fail within one output step)
+    return smooth_part * smooth_clip01(lift, width) + ramp_part * ca.fmax(lift, 0.0) + open_part
 
 
 def _chamber_of(model: EngineModel, branch: str) -> str:

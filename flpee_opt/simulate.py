@@ -319,7 +319,18 @@ class Simulator:
             t_next = min(t + self.CHUNK * h, t_end, *(a[0] for a in pending)) if pending else min(
                 t + self.CHUNK * h, t_end)
             tau = t_next - t
-            ys, gs = self._advance_chunk(y, u, tau, t)
+            for attempt in range(4):
+                try:
+                    ys, gs = self._advance_chunk(y, u, tau, t)
+                    break
+                except SimulationError:
+                    # CVODES failed inside the chunk: typically the modes became invalid past an event that
+                    # lies in the chunk (a check valve still open after its flow reversed, a chamber
+                    # emptying); a shorter chunk sees the event before the failure
+                    if attempt == 3:
+                        raise
+                    tau /= 8.0
+                    t_next = t + tau
             n_steps += self.CHUNK
             mask = self._relevant(u)
             fired: list[int] = []

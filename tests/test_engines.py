@@ -71,3 +71,17 @@ def test_periodic_stop_test_is_honest(periodic_runs):
     naive = next(k for k in range(1, len(states)) if np.max(np.abs(states[k] - states[k - 1])) < 1e-4)
     assert np.max(np.abs(states[naive] - reference) / scale) > 1e-4
     assert naive < n_reported
+
+
+@pytest.mark.parametrize("output_step", [2e-3, 5e-3])
+def test_coarse_output_step_gives_the_same_trajectory(output_step):
+    """The output step only decides where roots are checked: with 2 and 5 ms (instead of 1 ms) the
+    U-engine's state after 2 s (~11 cycles, 129 events) equals a reference run at rtol 1e-10 to 1e-4.
+    (Before the check-valve opening was clipped at zero lift, CVODES failed within the first 0.1 s at
+    2 ms: past the closing event a negative lift meant a negative area.)"""
+    engine = build_engine(load_model(MODELS / "u_engine.yaml"))
+    ref = Simulator(engine, rtol=1e-10).run(t_end=2.0, output_step=1e-3)
+    run = Simulator(engine).run(t_end=2.0, output_step=output_step)
+    assert run.status == "finished"
+    assert len(run.events) == len(ref.events)
+    assert np.max(np.abs(run.x_final - ref.x_final)) < 1e-4
