@@ -4,7 +4,8 @@
 # through two check valves into a buffer tank; the tank feeds an electric heater at ~250 degC; heated air
 # is admitted into the space above the right branch "hot" through a controlled admission valve, expands
 # and is exhausted to the ambient through a controlled exhaust valve.  The surplus compressed air leaves
-# the tank through a fixed orifice (the "discharge" to the external expander): it is the useful output.
+# the tank through a back-pressure (relief) check valve (the "discharge" to the external expander): it is
+# the useful output.
 name: u_engine
 description: Small U-tube FLPEE prototype (open-U oscillation 0.75 Hz, heater 250 degC)
 
