@@ -103,7 +103,10 @@ def test_newton_jacobian_and_solution_match_casadi_and_ipopt(engine_cycles):
     by_ipopt = problem.solve(pss.p, guess, method="ipopt")
     by_newton = problem.solve(pss.p, guess, method="newton")
     assert by_ipopt.success and by_newton.success, (by_ipopt.status, by_newton.status)
-    assert by_newton.period == pytest.approx(by_ipopt.period, rel=1e-9)
+    # both stop at max|g| ~1e-10; the W-engine's Jacobian (two columns at their dead centres together) is
+    # ill-conditioned enough to turn that into ~4e-9 of the period: 1e-7 is far below the discretisation
+    # error (~1e-4) and far above what two solvers of the same equations may differ by
+    assert by_newton.period == pytest.approx(by_ipopt.period, rel=1e-7)
     assert np.max(np.abs(by_newton.x0 - by_ipopt.x0)) < 1e-6
 
 

@@ -48,8 +48,8 @@ class PSSOptions:
     degree: int = 3
     scheme: str = "radau"
     grading: float = 2.0
-    warmup_cycles: int = 4
-    rre_rounds: int = 3
+    warmup_cycles: int = 3
+    rre_rounds: int = 2
     rre_tolerance: float = 1e-5  # stop extrapolating once the section state jumps less than this
     floquet: bool = True  # Floquet multipliers from the collocation equations (cheap)
     shooting_check: bool = False  # Newton shooting on the exact flow as a second method (~1-3 s more)
