@@ -156,6 +156,8 @@ class Simulator:
         # a chunk of CHUNK output steps in one call, without restarting the integrator at each step
         self._chunk_grid = np.linspace(0.0, 1.0, self.CHUNK + 1)[1:]
         self._chunk = ca.integrator("chunk", "cvodes", dae, 0.0, self._chunk_grid, opts)
+        self._dae, self._opts = dae, opts
+        self._grid_integrators: dict[tuple[float, ...], ca.Function] = {}
         self._g_chunk = engine.roots.map(self.CHUNK)
         self._g = engine.roots
         g_expr = engine.roots(engine.x, engine.u, engine.p)
@@ -223,6 +225,21 @@ class Simulator:
         if not np.all(np.isfinite(y_new)):
             raise SimulationError(f"non-finite state at t = {t + tau:.6g} s (check the model's parameters)")
         return y_new
+
+    def advance_on_grid(self, y: np.ndarray, u: np.ndarray, tau: float, t: float, grid: np.ndarray) -> np.ndarray:
+        """States at the times t + tau * grid (grid: increasing fractions in (0, 1]) in one CVODES call with
+        modes ``u``; shape (len(grid), ny).  The integrator of each grid is built once and kept."""
+        key = tuple(float(g) for g in grid)
+        integrator = self._grid_integrators.get(key)
+        if integrator is None:
+            integrator = ca.integrator(f"grid{len(self._grid_integrators)}", "cvodes", self._dae, 0.0, list(key),
+                                       self._opts)
+            self._grid_integrators[key] = integrator
+        ys = self._integrate(integrator, y, u, tau, t)
+        if not np.all(np.isfinite(ys)):
+            raise SimulationError(f"non-finite state between t = {t:.6g} s and {t + tau:.6g} s "
+                                  "(check the model's parameters)")
+        return ys.T
 
     def _advance_chunk(self, y: np.ndarray, u: np.ndarray, tau: float, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Integrate over ``tau`` seconds, returning the states at CHUNK equally spaced points and the

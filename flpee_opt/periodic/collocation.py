@@ -430,18 +430,28 @@ class CollocationProblem:
         return starts, points
 
     def guess_by_integration(self, simulator, x0: np.ndarray, durations: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """Initial guess: the exact trajectory from ``x0`` through the schedule, integrated on the mesh."""
-        starts, points = self.mesh_times(durations)
-        times = sorted(set(starts[:-1] + points + [starts[-1]]))
-        nq = simulator.nq
-        y = np.concatenate([x0, np.zeros(nq)])
-        tb = np.concatenate([[0.0], np.cumsum(durations)])
-        states = [x0.copy()]
-        for a, b in zip(times[:-1], times[1:]):
-            j = min(int(np.searchsorted(tb, a, side="right")) - 1, self.schedule.n_phases - 1)
-            y = simulator._advance(y, self.schedule.modes[j], b - a, a)
-            states.append(y[: self.nx].copy())
-        return self.guess_from_trajectory(np.array(times), np.array(states), durations, p)
+        """Initial guess: the exact trajectory from ``x0`` through the schedule, integrated interval by
+        interval (one CVODES call per interval, output at its collocation points and its end)."""
+        d, nx = self.degree, self.nx
+        grid = np.array(self.tau[1:], dtype=float)
+        if grid[-1] < 1.0 - 1e-12:  # Gauss-Legendre: the interval end is not a collocation point
+            grid = np.append(grid, 1.0)
+        starts, _ = self.mesh_times(durations)
+        Xg = np.zeros((nx, self.K + 1))
+        XCg = np.zeros((nx, self.K * d))
+        y = np.concatenate([x0, np.zeros(simulator.nq)])
+        Xg[:, 0] = x0
+        for k in range(self.K):
+            j = self.phase_of[k]
+            h = durations[j] * self.fractions[k]
+            ys = simulator.advance_on_grid(y, self.schedule.modes[j], h, starts[k], grid)
+            XCg[:, k * d:(k + 1) * d] = ys[:d, :nx].T
+            y = ys[-1]
+            Xg[:, k + 1] = y[:nx]
+        z0 = np.ones(len(self.free_idx))
+        for j, i in enumerate(self.free_idx):
+            z0[j] = p[i] / self.free_scale[j]
+        return np.concatenate([Xg.ravel(order="F"), XCg.ravel(order="F"), durations / self.T_ref, z0])
 
     def guess_from_trajectory(self, times: np.ndarray, states: np.ndarray, durations: np.ndarray,
                               p: np.ndarray) -> np.ndarray:
