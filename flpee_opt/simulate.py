@@ -298,6 +298,10 @@ class Simulator:
         p = self.p
         x_init, u_init = self.initial()
         x = x_init if x0 is None else np.asarray(x0, dtype=float).copy()
+        for label, given, expected in (("x0", x0, self.engine.states), ("u0", u0, self.engine.modes)):
+            if given is not None and np.size(given) != len(expected):
+                raise ValueError(f"{label} has {np.size(given)} entries; engine {self.engine.config.name!r} has "
+                                 f"{len(expected)}: {', '.join(s if isinstance(s, str) else s.name for s in expected)}")
         u = u_init if u0 is None else self.consistent_modes(x, u0)
         g_start = self._roots(np.concatenate([x, np.zeros(self.nq)]), u)
         for i, info in enumerate(self.root_info):

@@ -241,3 +241,11 @@ def test_large_pressure_difference_drives_the_liquid_to_the_head():
     # b2 rises by -x (equal diameters) up to its clearance 450 - 250 mm
     assert result.x[-1, ix] * engine.x_scale[ix] == pytest.approx(-0.20, rel=1e-6)
     assert np.all(result.output("c1.V") > 0) and np.all(result.output("c1.p") > 0)  # only valid states
+
+
+def test_simulator_start_vectors_of_the_wrong_length_are_clear_errors():
+    engine = build_engine(load_model(Path(__file__).resolve().parents[1] / "models" / "u_engine.yaml"))
+    with pytest.raises(ValueError, match=r"u0 has 3 entries; engine 'u_engine' has 7: .*discharge.regime"):
+        Simulator(engine).run(t_end=0.1, u0=np.zeros(3))
+    with pytest.raises(ValueError, match=r"x0 has 2 entries; engine 'u_engine' has 10: main.x, main.v"):
+        Simulator(engine).run(t_end=0.1, x0=np.zeros(2))

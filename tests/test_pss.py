@@ -171,3 +171,37 @@ def test_sweep_warm_start_equals_cold_solve():
                                  PSSOptions(floquet=False, shooting_check=False))
     assert results[1].collocation.period == pytest.approx(cold.collocation.period, rel=1e-6)
     assert rows[1]["net_power_w"] == pytest.approx(cold.summary()["net_power_w"], rel=1e-5)
+
+
+def test_unstable_cycle_is_flagged_and_perturbations_grow_at_its_multiplier():
+    """An engine whose cycle is unstable: the U-engine with a fixed discharge orifice (sized so that the
+    cycle sits near the shipped engine's), whose tank equilibrium is unstable (surplus air ~linear in the
+    overpressure, orifice flow ~sqrt).  Started from the shipped engine's cycle, the PSS finds the cycle and
+    flags it UNSTABLE; the independent check is time-stepping from that cycle with a 1e-4 tank-mass
+    perturbation, whose deviation from the cycle grows per cycle at the largest Floquet multiplier."""
+    shipped = build_engine(load_model(MODELS / "u_engine.yaml"))
+    start = periodic_steady_state(shipped)
+    engine = build_engine(load_model(Path(__file__).parent / "data" / "u_engine_fixed_orifice.yaml"))
+    # same states; the modes lack the relief valve's regime (the last entry)
+    result = periodic_steady_state(engine, options=PSSOptions(fallback_cycles=0), x_start=start.collocation.x0,
+                                   u_start=start.collocation.u[0][:-1])
+    assert result.verdict == "cycle", result.message
+    assert result.stable is False and result.spectral_radius > 1.0
+    assert "UNSTABLE" in result.message and "UNSTABLE" in result.summary()["stability"]["warning"]
+    x_cycle = result.collocation.x0
+    x_pert = x_cycle.copy()
+    x_pert[engine.state_index("tank.m")] *= 1.0 + 1e-4
+    run = Simulator(engine, rtol=1e-10, atol=1e-12).run(until_periodic=True, x0=x_pert, u0=result.collocation.u[0],
+                                                       max_cycles=60, tolerance=1e-14, keep_cycles=1)
+    # the two slowest modes (1.009 growing, 0.956 decaying) are both excited and the second decays too slowly
+    # to wait for, so fit the two-term recurrence e_{k+2} = c1 e_{k+1} + c0 e_k to the signed deviations of
+    # all states from cycle 20 on (the faster modes, <= 0.85, have decayed below 4 %): its roots are the two
+    # multipliers as time-stepping sees them
+    E = np.array([s[1] - x_cycle for s in run.sections])[20:]
+    A = np.column_stack([E[1:-1].ravel(), E[:-2].ravel()])
+    c1, c0 = np.linalg.lstsq(A, E[2:].ravel(), rcond=None)[0]
+    seen = np.sort(np.abs(np.roots([1.0, -c1, -c0])))[::-1]
+    expected = np.sort(np.abs(result.multipliers))[::-1][:2]
+    assert seen[0] > 1.0
+    assert seen[0] == pytest.approx(expected[0], abs=5e-4)  # measured 1.00904 vs 1.00909
+    assert seen[1] == pytest.approx(expected[1], abs=5e-3)  # measured 0.9543 vs 0.9560
