@@ -463,6 +463,7 @@ class Estimator:
             if name in self.float_channels:
                 exact_rows.append(a)
         self.exact_out = ca.Function("y_exact", [x, u_any, p], [ca.vertcat(*exact_rows)])
+        self._exact_maps: dict[int, ca.Function] = {}  # exact_out mapped over n samples, by n
         self._jac = jac
         self._sym = (x, p, w, vo, st)
         self._guess_sims = self._guess_simulations()
@@ -583,7 +584,7 @@ class Estimator:
             ys.append(self.yfun(xk, p, w, vo, sts[:, m]))
             xk = _step_expr(self.f, self._jac, xk, dts[m], nsub, self.integrator, (p, w, vo, sts[:, m]))
         self.phi = ca.Function("phi", [x, p, dts, w, vo, sts], [xk, ca.horzcat(*ys)])
-        residuals, gaps = [], []
+        residuals, gaps, yall_fns = [], [], []
         self.node_slices, self.res_slices = [], []
         self.p_expr: list[ca.MX] = []
         self.x0_expr: list[ca.MX] = []
@@ -613,7 +614,9 @@ class Estimator:
             starts = ca.horzcat(x0, nodes[:, : N - 1]) if N > 1 else x0
             xe, yk, y_last = self._shoot(r, starts, nodes, p_r, P)
             gaps.append(ca.vec(xe - nodes))
-            yall = ca.vec(ca.horzcat(ca.reshape(yk, self.ny, N * self.M), y_last))
+            y_grid = ca.horzcat(ca.reshape(yk, self.ny, N * self.M), y_last)  # (ny, grid points)
+            yall_fns.append(ca.Function(f"yall{r}", [W, P], [y_grid]))
+            yall = ca.vec(y_grid)
             p_amb = p_r[eng.param_index("ambient.pressure")]
             start = res_count
             for ci, rc, gidx, y, sigma in rd.channels:
@@ -643,14 +646,6 @@ class Estimator:
         self.rfun = ca.Function("r", [W, P], [Rexpr])
         self.pfun = ca.Function("p_rec", [W], [ca.horzcat(*self.p_expr)])
         self.x0fun = ca.Function("x0_rec", [W], [ca.horzcat(*self.x0_expr)])
-        yall_fns = []
-        for r, rd in enumerate(self.rdata):
-            N = rd.n_nodes
-            s0, s1 = self.node_slices[r]
-            nodes = ca.reshape(W[s0:s1], nx, N)
-            starts = ca.horzcat(self.x0_expr[r], nodes[:, : N - 1]) if N > 1 else self.x0_expr[r]
-            _, yk, y_last = self._shoot(r, starts, nodes, self.p_expr[r], P)
-            yall_fns.append(ca.Function(f"yall{r}", [W, P], [ca.horzcat(ca.reshape(yk, self.ny, N * self.M), y_last)]))
         self.yall_fns = yall_fns
 
         # lifted NLP
@@ -690,9 +685,19 @@ class Estimator:
         name = self.state_names[s]
         return name.endswith((".m", ".T"))
 
+    def _simulator(self, p: np.ndarray):
+        """The event-driven simulator of the engine (built once: its CVODES integrators are costly) set to ``p``."""
+        from ..simulate import Simulator
+
+        sim = self.__dict__.get("_event_sim")
+        if sim is None:
+            sim = self._event_sim = Simulator(self.engine)
+        sim.p = np.asarray(p, dtype=float)
+        return sim
+
     def _guess_simulations(self) -> list[tuple[np.ndarray, np.ndarray]]:
         """Event-driven simulation of every record at the initial guesses: (times, scaled states)."""
-        from ..simulate import SimulationError, Simulator
+        from ..simulate import SimulationError
 
         out = []
         for rd in self.rdata:
@@ -700,7 +705,7 @@ class Estimator:
             x0 = np.asarray(self.engine.initial_state(p)).ravel()
             t_rel_end = float(rd.grid[-1] - rd.grid[0])
             try:
-                res = Simulator(self.engine, p).run(t_end=max(t_rel_end, 1e-3), x0=x0, output_step=min(
+                res = self._simulator(p).run(t_end=max(t_rel_end, 1e-3), x0=x0, output_step=min(
                     5e-3, float(np.median(np.diff(rd.grid)))))
                 out.append((res.t + rd.grid[0], res.x))
             except SimulationError:
@@ -913,7 +918,7 @@ class Estimator:
 
     def _simulate(self, w: np.ndarray, r: int, output_step: float | None = None):
         """Event-driven simulation (exact stick-slip) of record ``r`` at the unknowns ``w``, from its initial state."""
-        from ..simulate import SimulationError, Simulator
+        from ..simulate import SimulationError
 
         rd = self.rdata[r]
         p = np.asarray(self.pfun(w))[:, r]
@@ -925,11 +930,7 @@ class Estimator:
             vi = self.state_names.index(f"{col.name}.v")
             u0[nvl + c] = 1.0 if x0[vi] >= 0 else -1.0
         step = output_step or min(2.5e-3, float(np.median(np.diff(rd.grid))) / 4)
-        sim = self.__dict__.get("_simulator")
-        if sim is None:
-            sim = self._simulator = Simulator(self.engine)
-        sim.p = np.asarray(p, dtype=float)
-        res = sim.run(t_end=float(rd.grid[-1] - rd.grid[0]), x0=x0, u0=u0, output_step=step)
+        res = self._simulator(p).run(t_end=float(rd.grid[-1] - rd.grid[0]), x0=x0, u0=u0, output_step=step)
         if res.status == "stopped":
             raise SimulationError(f"record {rd.name!r}: {res.message}")
         return res
@@ -1282,6 +1283,13 @@ class Estimator:
             store[key] = out
         return out
 
+    def _exact_outputs(self, xs: np.ndarray, us: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """``exact_out`` at every sample (rows: outputs); the mapped Function is built once per sample count."""
+        n = len(xs)
+        if n not in self._exact_maps:
+            self._exact_maps[n] = self.exact_out.map(n)
+        return np.asarray(self._exact_maps[n](xs.T, us.T, p))
+
     def _exact_eval(self, w: np.ndarray, records: list[int] | None = None,
                     base: dict[str, Any] | None = None) -> dict[str, Any]:
         """Residuals (same order as the NLP's) and measurement-model predictions of the exact (event-driven) model
@@ -1300,7 +1308,7 @@ class Estimator:
             rec = rd.fit.record
             _, xs, us = self._exact_states(w, ri)
             p = p_rec[:, ri]
-            ys = np.asarray(self.exact_out.map(len(xs))(xs.T, us.T, p))
+            ys = self._exact_outputs(xs, us, p)
             models.append({})
             bares.append({})
             for ci, rc, gidx, y, sigma in rd.channels:
@@ -1432,7 +1440,7 @@ class Estimator:
         for ri, rd in enumerate(self.rdata):
             _, xs, us = self._exact_states(w, ri)
             p = p_rec[:, ri]
-            ys = np.asarray(self.exact_out.map(len(xs))(xs.T, us.T, p))
+            ys = self._exact_outputs(xs, us, p)
             yall = np.asarray(self.yall_fns[ri](w, pv))
             g = np.minimum(rd.sample_grid_index, yall.shape[1] - 1)
             out[rd.name] = {}
