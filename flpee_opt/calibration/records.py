@@ -49,7 +49,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from ..config import ModelError, format_pydantic_errors, override_items, read_yaml_mapping
-from ..units import SI_UNITS, UnitError, to_si, ureg
+from ..units import _NUMBER_UNIT, SI_UNITS, UnitError, to_si, ureg
 
 
 class RecordError(ValueError):
@@ -156,9 +156,7 @@ def _difference_in_unit(value: float | str, unit: str, dimension: str) -> float:
     expressed in ``unit`` (temperature differences convert by scale only: 1 degC = 1 K)."""
     if not isinstance(value, str):
         return float(value)
-    import re
-
-    m = re.match(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(.*?)\s*$", value)
+    m = _NUMBER_UNIT.match(value)
     if m is None:
         raise RecordError(f"cannot read {value!r} as '<number> <unit>'")
     number, own = float(m.group(1)), m.group(2)
@@ -200,9 +198,6 @@ class ResolvedChannel:
     gauge: bool
     unit_si: str
     is_level: bool  # a branch level (e.g. a lidar on a float): the float artefact may apply
-
-
-_QUANTITY_OF_UNIT = {"m": "length", "m/s": "velocity", "Pa": "pressure", "K": "temperature"}
 
 
 def resolve_channel(engine, name: str, meta: ChannelMeta, where: str = "") -> ResolvedChannel:

@@ -39,9 +39,19 @@ import numpy as np
 from ..config import load_model
 from ..model import build_engine
 from ..simulate import Simulator
-from ..units import to_si
+from ..units import to_si, ureg
 from .measurement import output_and_acceleration
-from .records import Measures, Record, RecordMeta, dump_metadata, record_from_arrays, resolve_channel, unit_factor
+from .records import (
+    ChannelMeta,
+    Measures,
+    Record,
+    RecordMeta,
+    _difference_in_unit,
+    dump_metadata,
+    record_from_arrays,
+    resolve_channel,
+    unit_factor,
+)
 
 TRUTH_RTOL = 1e-10  # integrator tolerances of the truth simulation (the engine's defaults: 1e-8, 1e-9)
 TRUTH_ATOL = 1e-11
@@ -62,8 +72,6 @@ class SyntheticChannel:
 
     @classmethod
     def from_dict(cls, name: str, data: dict[str, Any]) -> SyntheticChannel:
-        from .records import _difference_in_unit
-
         known = {"measures", "quantity", "unit", "noise", "offset", "float_sink", "sensor"}
         extra = set(data) - known
         if extra:
@@ -73,8 +81,6 @@ class SyntheticChannel:
             if isinstance(data.get(key), str):
                 data[key] = _difference_in_unit(data[key], data["unit"], data["quantity"])
         if isinstance(data.get("float_sink"), str):
-            from ..units import ureg
-
             data["float_sink"] = float(ureg.Quantity(data["float_sink"]).to("s^2").magnitude)
         return cls(name=name, **data)
 
@@ -93,10 +99,6 @@ class SyntheticSpec:
     name: str = "synthetic"
     notes: str = ""
     add_noise: bool = True  # False: the metadata states the noise (the fit's weights), the samples carry none
-
-
-def _num(value: Any, dimension: str) -> float:
-    return to_si(value, dimension) if isinstance(value, str) else float(value)
 
 
 def generate(spec: SyntheticSpec) -> tuple[np.ndarray, dict[str, np.ndarray], RecordMeta]:
@@ -137,8 +139,6 @@ def generate(spec: SyntheticSpec) -> tuple[np.ndarray, dict[str, np.ndarray], Re
     p_amb = engine.param_value("ambient.pressure")
     for ch in spec.channels:
         measures = ch.measures if isinstance(ch.measures, dict) else {"output": ch.measures}
-        from .records import ChannelMeta
-
         meta = ChannelMeta(quantity=ch.quantity, unit=ch.unit, measures=Measures(**measures), noise=ch.noise,
                            sensor=ch.sensor)
         rc = resolve_channel(engine, ch.name, meta)
@@ -206,8 +206,6 @@ def spec_from_dict(data: dict[str, Any], base: Path | None = None) -> SyntheticS
         if isinstance(data.get(key), str):
             data[key] = to_si(data[key], "time")
     if isinstance(data.get("rate"), str):
-        from ..units import ureg
-
         data["rate"] = float(ureg.Quantity(data["rate"]).to("Hz").magnitude)
     known = set(SyntheticSpec.__dataclass_fields__) - {"engine", "channels"}
     extra = set(data) - known
