@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import math
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -150,8 +151,6 @@ def build_problem(study: StudyModel, base: Path) -> dict[str, Any]:
                 raise StudyError(f"records[{k}].synthetic: {exc}") from None
             rec = synthetic_record(spec)
         if entry.name:
-            from dataclasses import replace
-
             rec = replace(rec, name=entry.name)
         rec = rec.apply(entry.preprocess)
         records.append(RecordFit(rec, initial=entry.initial, set=dict(entry.set)))
@@ -255,10 +254,10 @@ def write_results(out: Path, study: StudyModel, problem: dict[str, Any], result:
                   summary: dict[str, Any]) -> None:
     import pandas as pd
 
-    from ..results import write_json
+    from ..results import prepare_dir, write_json
     from .plots import plot_record_fit
 
-    out.mkdir(parents=True, exist_ok=True)
+    out = prepare_dir(out)
     files = ["calibration.json"]
     overlay = out / "calibrated.yaml"
     if result.identifiable:
