@@ -152,12 +152,10 @@ class Simulator:
         opts = {"abstol": self.atol, "reltol": self.rtol, "max_num_steps": 200000, "disable_internal_warnings": True}
         # dy/ds = tau f(y), s in [0, 1]: one integrator serves every step length tau
         dae = {"x": y, "p": params, "ode": tau * f_aug}
-        self._step = ca.integrator("step", "cvodes", dae, 0.0, 1.0, opts)
+        self._dae, self._opts = dae, opts
+        self._integrators: dict[tuple[float, ...], ca.Function] = {}
         # a chunk of CHUNK output steps in one call, without restarting the integrator at each step
         self._chunk_grid = np.linspace(0.0, 1.0, self.CHUNK + 1)[1:]
-        self._chunk = ca.integrator("chunk", "cvodes", dae, 0.0, self._chunk_grid, opts)
-        self._dae, self._opts = dae, opts
-        self._grid_integrators: dict[tuple[float, ...], ca.Function] = {}
         self._g_chunk = engine.roots.map(self.CHUNK)
         self._g = engine.roots
         g_expr = engine.roots(engine.x, engine.u, engine.p)
@@ -206,51 +204,52 @@ class Simulator:
                     u[self._nv + c] = math.copysign(1.0, drive)
         return u
 
-    def _integrate(self, integrator: ca.Function, y: np.ndarray, u: np.ndarray, tau: float, t: float) -> np.ndarray:
-        """One call of a time-scaled CVODES integrator over ``tau`` seconds; failures become SimulationError."""
+    def _integrator(self, grid) -> ca.Function:
+        """The time-scaled CVODES integrator with output at the fractions ``grid`` of each call's length
+        (built once per grid and kept): dy/ds = tau f(y), s in [0, 1], so one integrator serves every tau."""
+        key = tuple(float(g) for g in grid)
+        integrator = self._integrators.get(key)
+        if integrator is None:
+            integrator = ca.integrator(f"cvodes_grid{len(self._integrators)}", "cvodes", self._dae, 0.0, list(key),
+                                       self._opts)
+            self._integrators[key] = integrator
+        return integrator
+
+    def _integrate(self, grid, y: np.ndarray, u: np.ndarray, tau: float, t: float) -> np.ndarray:
+        """States at t + tau * grid, shape (len(grid), ny), in one CVODES call with modes ``u``; a solver
+        failure or a non-finite state becomes a SimulationError naming the time."""
         self.n_calls += 1
         try:
-            out = integrator(x0=y, p=np.concatenate([[tau], u, self.p]))
+            out = self._integrator(grid)(x0=y, p=np.concatenate([[tau], u, self.p]))
         except RuntimeError as exc:
             raise SimulationError(
                 f"CVODES failed between t = {t:.6g} s and {t + tau:.6g} s: {str(exc).splitlines()[-1]} "
                 "(hint: a chamber may be emptying or a valve too large for its volume; try a smaller "
                 "output_step or check the parameters)"
             ) from None
-        return np.asarray(out["xf"])
+        ys = np.asarray(out["xf"]).T
+        finite = np.all(np.isfinite(ys), axis=1)
+        if not np.all(finite):
+            bad = int(np.argmin(finite))
+            raise SimulationError(f"non-finite state near t = {t + tau * grid[bad]:.6g} s "
+                                  "(check the model's parameters)")
+        return ys
 
     def _advance(self, y: np.ndarray, u: np.ndarray, tau: float, t: float) -> np.ndarray:
         """Exact integration of the augmented state over ``tau`` seconds with modes ``u``."""
-        y_new = self._integrate(self._step, y, u, tau, t).ravel()
-        if not np.all(np.isfinite(y_new)):
-            raise SimulationError(f"non-finite state at t = {t + tau:.6g} s (check the model's parameters)")
-        return y_new
+        return self._integrate((1.0,), y, u, tau, t)[-1]
 
     def advance_on_grid(self, y: np.ndarray, u: np.ndarray, tau: float, t: float, grid: np.ndarray) -> np.ndarray:
         """States at the times t + tau * grid (grid: increasing fractions in (0, 1]) in one CVODES call with
-        modes ``u``; shape (len(grid), ny).  The integrator of each grid is built once and kept."""
-        key = tuple(float(g) for g in grid)
-        integrator = self._grid_integrators.get(key)
-        if integrator is None:
-            integrator = ca.integrator(f"grid{len(self._grid_integrators)}", "cvodes", self._dae, 0.0, list(key),
-                                       self._opts)
-            self._grid_integrators[key] = integrator
-        ys = self._integrate(integrator, y, u, tau, t)
-        if not np.all(np.isfinite(ys)):
-            raise SimulationError(f"non-finite state between t = {t:.6g} s and {t + tau:.6g} s "
-                                  "(check the model's parameters)")
-        return ys.T
+        modes ``u``; shape (len(grid), ny)."""
+        return self._integrate(grid, y, u, tau, t)
 
     def _advance_chunk(self, y: np.ndarray, u: np.ndarray, tau: float, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Integrate over ``tau`` seconds, returning the states at CHUNK equally spaced points and the
         root functions there, shapes (CHUNK, ny) and (CHUNK, ng)."""
-        ys = self._integrate(self._chunk, y, u, tau, t)
-        if not np.all(np.isfinite(ys)):
-            bad = int(np.argmax(~np.all(np.isfinite(ys), axis=0)))
-            raise SimulationError(f"non-finite state near t = {t + tau * self._chunk_grid[bad]:.6g} s "
-                                  "(check the model's parameters)")
-        gs = np.asarray(self._g_chunk(ys[: self.nx, :], u, self.p))
-        return ys.T, gs.T
+        ys = self._integrate(self._chunk_grid, y, u, tau, t)
+        gs = np.asarray(self._g_chunk(ys[:, : self.nx].T, u, self.p))
+        return ys, gs.T
 
     def _gdot(self, y: np.ndarray, u: np.ndarray) -> np.ndarray:
         """Time derivatives of the root functions along the flow (1/s)."""

@@ -84,14 +84,6 @@ class CollocationSolution:
     multipliers: np.ndarray = field(default_factory=lambda: np.zeros(0))  # its eigenvalues (Floquet)
 
     @property
-    def spectral_radius(self) -> float:
-        return float(np.max(np.abs(self.multipliers))) if self.multipliers.size else float("nan")
-
-    @property
-    def stable(self) -> bool | None:
-        return None if not self.multipliers.size else bool(self.spectral_radius < 1.0)
-
-    @property
     def period(self) -> float:
         return float(np.sum(self.durations))
 
@@ -161,15 +153,19 @@ class CollocationProblem:
         F = engine.rhs.map(K * degree)(XC, ca.DM(U), p_used)  # (nx, K*degree)
         R = engine.rates.map(K * degree)(XC, ca.DM(U), p_used)  # (nq, K*degree)
         eye_K = np.eye(K)
-        A0 = ca.sparsify(ca.DM(np.kron(eye_K, C[0:1, 1:])))  # (K, K*degree)
-        A1 = ca.sparsify(ca.DM(np.kron(eye_K, C[1:, 1:])))  # (K*degree, K*degree)
-        D1 = ca.sparsify(ca.DM(np.kron(eye_K, D[1:, None])))  # (K*degree, K)
-        Bq = ca.sparsify(ca.DM(np.kron(eye_K, B[1:, None])))  # (K*degree, K)
-        spread = ca.sparsify(ca.DM(np.kron(eye_K, np.ones((1, degree)))))  # (K, K*degree)
+        A0 = np.kron(eye_K, C[0:1, 1:])  # (K, K*degree)
+        A1 = np.kron(eye_K, C[1:, 1:])  # (K*degree, K*degree)
+        D1 = np.kron(eye_K, D[1:, None])  # (K*degree, K)
+
+        def dm(A: np.ndarray) -> ca.DM:
+            return ca.sparsify(ca.DM(A))
+
+        spread = dm(np.kron(eye_K, np.ones((1, degree))))  # (K, K*degree)
         H_points = ca.mtimes(H.T, spread)  # interval length at every collocation point (1, K*degree)
         X_starts = X[:, :K]
-        g_coll = ca.vec(ca.mtimes(X_starts, A0) + ca.mtimes(XC, A1) - F * ca.repmat(H_points, nx, 1))
-        g_cont = ca.vec(X[:, 1:] - D[0] * X_starts - ca.mtimes(XC, D1))
+        g_coll = ca.vec(ca.mtimes(X_starts, dm(A0)) + ca.mtimes(XC, dm(A1)) - F * ca.repmat(H_points, nx, 1))
+        g_cont = ca.vec(X[:, 1:] - D[0] * X_starts - ca.mtimes(XC, dm(D1)))
+        Bq = dm(np.kron(eye_K, B[1:, None]))  # (K*degree, K)
         q_intervals = ca.mtimes(R, Bq) * ca.repmat(H.T, R.size1(), 1)  # (nq, K): integral over each interval
         q_cycle = ca.sum2(q_intervals)
 
@@ -216,7 +212,7 @@ class CollocationProblem:
         self._unpack = ca.Function("unpack", [w], [X, XC, theta, Z])
         self._q = ca.Function("q", [w, P], [q_intervals])
         self._g_fn = ca.Function("g", [w, P], [g])
-        self._newton_setup(engine, U, S, A0, A1, D1, D[0], ends, g_end, w, P)
+        self._newton_setup(engine, S, A0, A1, D1, D[0], g_end, w, P)
 
         # bounds: durations non-negative, masses and temperatures positive, free parameters in range
         lbx = -np.inf * np.ones(self.n_w)
@@ -245,8 +241,8 @@ class CollocationProblem:
         return self._ipopt
 
     # --- Newton on the square system -------------------------------------------------------------------
-    def _newton_setup(self, engine: Engine, U: np.ndarray, S: np.ndarray, A0, A1, D1, D0: float,
-                      ends: np.ndarray, g_end: list, w, P) -> None:
+    def _newton_setup(self, engine: Engine, S: np.ndarray, A0: np.ndarray, A1: np.ndarray,
+                      D1: np.ndarray, D0: float, g_end: list, w, P) -> None:
         """Pieces of the exact constraint Jacobian dg/dw: a constant sparse part (the linear collocation,
         continuity and periodicity relations) plus the state-dependent blocks -h_i df/dx at every collocation
         point, -f_i dh_i/dtheta, and the phase-end rows (small CasADi function).  ``jacobian`` assembles it;
@@ -274,19 +270,17 @@ class CollocationProblem:
         theta0 = n_X + nx * n_pts
         self._th_rows = (np.arange(n_pts)[:, None] * nx + np.arange(nx)[None, :]).ravel()
         self._th_cols = np.repeat(theta0 + j_of_point, nx)
-        self._U_points = U
 
-        def kron_eye(A) -> sps.csr_matrix:
-            return sps.kron(sps.csr_matrix(np.asarray(ca.DM(A))), sps.identity(nx), format="csr")
+        def kron_eye(A: np.ndarray) -> sps.csr_matrix:  # vec(X A) = (A^T kron I) vec(X)
+            return sps.kron(sps.csr_matrix(A.T), sps.identity(nx), format="csr")
 
         n_coll, n_cont = nx * n_pts, nx * K
         eye_K = sps.identity(nx * K, format="csr")
         shift = sps.hstack([sps.csr_matrix((nx * K, nx)), eye_K])
         first = sps.hstack([eye_K, sps.csr_matrix((nx * K, nx))])
         blocks = [
-            [sps.hstack([kron_eye(np.asarray(ca.DM(A0)).T), sps.csr_matrix((n_coll, nx))]),
-             kron_eye(np.asarray(ca.DM(A1)).T), None],
-            [shift - D0 * first, -kron_eye(np.asarray(ca.DM(D1)).T), None],
+            [sps.hstack([kron_eye(A0), sps.csr_matrix((n_coll, nx))]), kron_eye(A1), None],
+            [shift - D0 * first, -kron_eye(D1), None],
             [sps.csr_matrix((M, n_X)), None, sps.csr_matrix((M, M))],
             [sps.hstack([-sps.identity(nx), sps.csr_matrix((nx, nx * (K - 1))), sps.identity(nx)]), None, None],
         ]
@@ -302,7 +296,7 @@ class CollocationProblem:
         if self.free_idx:
             raise ValueError("the assembled Jacobian is for square problems (no free parameters)")
         _, XC, theta, _ = self._unpack(w)
-        F, JF = self._point_map(XC, ca.DM(self._U_points), p)
+        F, JF = self._point_map(XC, ca.DM(self.U), p)
         F = np.asarray(F)
         jf = np.asarray(JF.nonzeros())
         theta = np.asarray(theta).ravel()
@@ -325,18 +319,21 @@ class CollocationProblem:
         """Damped Newton on the square system g(w) = 0 with the assembled sparse Jacobian (SuperLU).
 
         A step that would take a mass, a temperature or a phase duration through its bound is bent to halve
-        the distance to the bound (projection); the step is halved until |g|_2^2 decreases by the Armijo condition (at most 20 halvings); converged
-        when max|g| <= tol, or when max|g| <= 100 tol stops falling (round-off floor of the LU solve).  Returns (w, status, iterations,
-        converged); the status names the reason of a failure.
+        the distance to the bound (projection); the step is halved until |g|_2^2 decreases by the Armijo
+        condition (at most 20 halvings).  Converged when max|g| <= tol, or when max|g| <= 100 tol stops
+        falling (round-off floor of the LU solve).  Returns (w, status, iterations, converged); the status
+        names the reason of a failure.
         """
         import scipy.sparse.linalg as spla
 
         w = np.asarray(w0, dtype=float).copy()
         g = self.residual(w, p)
         merit = float(g @ g)  # the Newton step is a descent direction of |g|_2^2 (Armijo line search)
+        norm = float(np.max(np.abs(g)))
         lb = self.lbx[: w.size]
+        bounded = np.isfinite(lb)
         for it in range(max_iter):
-            if np.max(np.abs(g)) <= tol:
+            if norm <= tol:
                 return w, "Newton_Converged", it, True
             try:
                 dw = spla.splu(self.jacobian(w, p)).solve(-g)
@@ -345,7 +342,6 @@ class CollocationProblem:
             if not np.all(np.isfinite(dw)):
                 return w, "Newton_Nonfinite_Step", it, False
             alpha = 1.0
-            bounded = np.isfinite(lb)
             for _ in range(21):
                 # a step beyond a bound (a phase duration or a mass through zero) is bent to halve the
                 # distance to that bound instead of cutting the whole step (which would stall Newton)
@@ -357,21 +353,21 @@ class CollocationProblem:
                     break
                 alpha *= 0.5
             else:
-                if np.max(np.abs(g)) <= 1e3 * tol:  # round-off floor reached
+                if norm <= 1e3 * tol:  # round-off floor reached
                     return w, "Newton_Converged", it, True
-                return w, f"Newton_Line_Search_Failed (max|g| {np.max(np.abs(g)):.2e})", it, False
-            previous = np.max(np.abs(g))
+                return w, f"Newton_Line_Search_Failed (max|g| {norm:.2e})", it, False
+            previous = norm
             w, g, merit = w_try, g_try, merit_try
-            if np.max(np.abs(g)) <= 100.0 * tol and np.max(np.abs(g)) > 0.5 * previous:
+            norm = float(np.max(np.abs(g)))
+            if norm <= 100.0 * tol and norm > 0.5 * previous:
                 # no longer quadratic near 1e-10: the round-off floor of the LU solve (ill-conditioned
                 # Jacobian, e.g. symmetric columns reaching their dead centres together)
-                return w, f"Newton_Converged (round-off floor, max|g| {np.max(np.abs(g)):.1e})", it + 1, True
+                return w, f"Newton_Converged (round-off floor, max|g| {norm:.1e})", it + 1, True
             if self.verbose:
-                print(f"Newton {it + 1:3d}: max|g| {np.max(np.abs(g)):.3e}, step {alpha:.3g}, "
-                      f"max|dw| {np.max(np.abs(dw)):.3e}")
-        if np.max(np.abs(g)) <= tol:
+                print(f"Newton {it + 1:3d}: max|g| {norm:.3e}, step {alpha:.3g}, max|dw| {np.max(np.abs(dw)):.3e}")
+        if norm <= tol:
             return w, "Newton_Converged", max_iter, True
-        return w, f"Newton_Maximum_Iterations (max|g| {np.max(np.abs(g)):.2e})", max_iter, False
+        return w, f"Newton_Maximum_Iterations (max|g| {norm:.2e})", max_iter, False
 
     def floquet(self, sol: CollocationSolution) -> tuple[np.ndarray, np.ndarray]:
         """Monodromy matrix and Floquet multipliers of a solved cycle, from the collocation equations.
@@ -386,7 +382,8 @@ class CollocationProblem:
         phase-end equations, so the saltation at every switch is included).  Its eigenvalues converge to the
         Floquet multipliers as the mesh is refined; one is ~0 (the direction along the flow, removed by the
         section).  Same construction as ``CycleShooting.floquet`` on the exact flow; here it costs one
-        sparse LU of the constraint Jacobian IPOPT already uses.  Design variables are held fixed.
+        sparse LU of the constraint Jacobian (``jacobian``; IPOPT's for design problems).  Design variables
+        are held fixed.
         """
         import scipy.sparse as sps
         import scipy.sparse.linalg as spla
@@ -429,6 +426,12 @@ class CollocationProblem:
         starts.append(tb[-1])
         return starts, points
 
+    def _pack(self, Xg: np.ndarray, XCg: np.ndarray, durations: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """NLP vector from states at the interval starts and collocation points, durations and the design
+        variables' values in ``p`` (scaled)."""
+        z0 = np.array([p[i] / s for i, s in zip(self.free_idx, self.free_scale)])
+        return np.concatenate([Xg.ravel(order="F"), XCg.ravel(order="F"), durations / self.T_ref, z0])
+
     def guess_by_integration(self, simulator, x0: np.ndarray, durations: np.ndarray, p: np.ndarray) -> np.ndarray:
         """Initial guess: the exact trajectory from ``x0`` through the schedule, integrated interval by
         interval (one CVODES call per interval, output at its collocation points and its end)."""
@@ -448,10 +451,7 @@ class CollocationProblem:
             XCg[:, k * d:(k + 1) * d] = ys[:d, :nx].T
             y = ys[-1]
             Xg[:, k + 1] = y[:nx]
-        z0 = np.ones(len(self.free_idx))
-        for j, i in enumerate(self.free_idx):
-            z0[j] = p[i] / self.free_scale[j]
-        return np.concatenate([Xg.ravel(order="F"), XCg.ravel(order="F"), durations / self.T_ref, z0])
+        return self._pack(Xg, XCg, durations, p)
 
     def guess_from_trajectory(self, times: np.ndarray, states: np.ndarray, durations: np.ndarray,
                               p: np.ndarray) -> np.ndarray:
@@ -462,10 +462,7 @@ class CollocationProblem:
             return np.array([np.interp(ts, times, states[:, i]) for i in range(self.nx)])
 
         Xg, XCg = interp(np.array(pts_x)), interp(np.array(pts_c))
-        z0 = np.ones(len(self.free_idx))
-        for j, i in enumerate(self.free_idx):
-            z0[j] = p[i] / self.free_scale[j]
-        return np.concatenate([Xg.ravel(order="F"), XCg.ravel(order="F"), durations / self.T_ref, z0])
+        return self._pack(Xg, XCg, durations, p)
 
     def solve(self, p: np.ndarray, w0: np.ndarray, lam_g0: np.ndarray | None = None,
               method: str = "auto") -> CollocationSolution:
