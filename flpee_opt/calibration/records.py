@@ -37,7 +37,6 @@ steps applied so far with their settings and effect; ``raw_t`` and ``raw`` are r
 
 from __future__ import annotations
 
-import copy
 import datetime as _dt
 import math
 from dataclasses import dataclass, replace
@@ -382,10 +381,10 @@ class Record:
         """Mask the samples in [start, end] (s) of some or all channels (kept in the data, not fitted)."""
         targets = channels or list(self.values)
         mask = dict(self.mask)
+        sel = (self.t >= start) & (self.t <= end)
         n = 0
         for k in targets:
             self._need(k)
-            sel = (self.t >= start) & (self.t <= end)
             n += int((sel & mask[k]).sum())
             mask[k] = mask[k] & ~sel
         return self._step({"step": "exclude", "window_s": [start, end], "channels": targets, "reason": reason,
@@ -578,4 +577,4 @@ def dump_metadata(meta: RecordMeta) -> str:
     for ch in data.get("channels", {}).values():
         if isinstance(ch.get("measures"), dict):
             ch["measures"] = {k: v for k, v in ch["measures"].items() if not (k == "reference" and v == "absolute")}
-    return yaml.safe_dump(copy.deepcopy(data), sort_keys=False, allow_unicode=True)
+    return yaml.safe_dump(data, sort_keys=False, allow_unicode=True)
