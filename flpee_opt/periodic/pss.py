@@ -383,7 +383,10 @@ def resolve(previous: PSSResult, p: np.ndarray, options: PSSOptions, max_substep
     while n <= max_substeps:
         w, ok = previous.collocation.w, True
         for k in range(1, n + 1):
-            sol = problem.solve(p_old + (p_new - p_old) * k / n, w, method="newton" if k < n else "auto")
+            # Newton only, except on the finest subdivision's last point: IPOPT's fallback (up to 300
+            # iterations) would cost more than halving the step again
+            last_chance = n * 2 > max_substeps and k == n
+            sol = problem.solve(p_old + (p_new - p_old) * k / n, w, method="auto" if last_chance else "newton")
             if not sol.success or check_consistency(engine, schedule, sol):
                 ok = False
                 break
