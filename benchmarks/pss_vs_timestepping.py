@@ -20,9 +20,9 @@ For each engine (default: the shipped ``u_engine`` and ``w_engine``), in one run
     (``pss.resolve``, no new warm-up or NLP build, Floquet included) and time-stepping starts from the
     previous cycle's state and runs until it matches the new cycle to 1e-4.
 
-The ratio printed last is bounded by the cycle counts: time-stepping needs ``cycles_to_match`` cycles,
-the PSS warm-up simulates ``warmup_cycles`` of them before the NLP, so the ratio cannot exceed
-``cycles_to_match / warmup_cycles`` (printed as "bound").
+Printed with the ratio: the cycles time-stepping needed (``cycles_to_match``) and the cycles the PSS
+warm-up simulated (``warmup_cycles``, with the lean warm-up simulator of ``pss.warmup_simulator``: no
+bookkeeping integrals, rtol 1e-6), with the warm-up's share of the PSS time.
 
 The engine is built once per engine, outside the timings.  Every timing is repeated ``--repeat``
 times (default 2; the machine may be shared) and the minimum is reported.  Each run is guarded by a
@@ -295,9 +295,10 @@ def main(argv: list[str] | None = None) -> int:
             continue
         fast = f", {bs.wall_to_match_s / bq[0]:.2f}x vs PSS without Floquet" if bq else ""
         n_warm = bf[1].warmup_cycles
-        bound = f" (bound from cycle counts {bs.cycles_to_match}/{n_warm} = {bs.cycles_to_match / n_warm:.1f}x)" \
-            if n_warm else ""
-        print(f"  {name}: {bs.wall_to_match_s / bf[0]:.2f}x vs default PSS{fast}{bound}")
+        share = bf[1].timings.get("warmup_s", 0.0) / bf[0]
+        cycles = (f" (time-stepping: {bs.cycles_to_match} cycles; PSS: {n_warm} warm-up cycles of the lean "
+                  f"simulator, {100 * share:.0f} % of its time)")
+        print(f"  {name}: {bs.wall_to_match_s / bf[0]:.2f}x vs default PSS{fast}{cycles}")
     return 0
 
 

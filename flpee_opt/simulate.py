@@ -130,24 +130,35 @@ class Simulator:
     the Illinois method on exact integrations from the last output point, so that the state at an
     event is an integrated state, not an interpolated one.  Crossings that happen twice within one
     output step are not seen: keep ``output_step`` well below the shortest valve window.
+
+    Options beyond the engine's ``simulation`` settings (``rtol``, ``atol``): ``event_tolerance`` (s,
+    default 1e-12) to which events are located; ``bookkeeping=False`` leaves out the bookkeeping integrals
+    (``Engine.rate_signals``: 10 states instead of 25 on the U-engine, ~20 % faster; no cycle
+    summary or balances then); ``chunk`` output steps per CVODES call (default ``CHUNK``).  The
+    periodic-steady-state warm-up uses a lean simulator (``pss.warmup_simulator``) with these.
     """
 
     CHUNK = 8
     REARM = 1e-9
 
     def __init__(self, engine: Engine, p: np.ndarray | None = None, rtol: float | None = None,
-                 atol: float | None = None, max_step: float | None = None) -> None:
+                 atol: float | None = None, max_step: float | None = None, event_tolerance: float = 1e-12,
+                 bookkeeping: bool = True, chunk: int | None = None) -> None:
         self.engine = engine
+        self.event_tolerance = event_tolerance  # s: events are located to within this (times max(1, t))
         sim = engine.config.simulation
         self.p = engine.p_values.copy() if p is None else np.asarray(p, dtype=float)
         self.rtol = sim.rtol if rtol is None else rtol
         self.atol = sim.atol if atol is None else atol
-        nx, nq = engine.x.numel(), len(engine.rate_signals)
+        nx, nq = engine.x.numel(), len(engine.rate_signals) if bookkeeping else 0
         self.nx, self.nq = nx, nq
+        self.bookkeeping = bookkeeping
         y = ca.SX.sym("y", nx + nq)
         tau = ca.SX.sym("tau")
         xs = y[:nx]
-        f_aug = ca.vertcat(engine.rhs(xs, engine.u, engine.p), engine.rates(xs, engine.u, engine.p))
+        f_aug = engine.rhs(xs, engine.u, engine.p)
+        if bookkeeping:
+            f_aug = ca.vertcat(f_aug, engine.rates(xs, engine.u, engine.p))
         params = ca.vertcat(tau, engine.u, engine.p)
         opts = {"abstol": self.atol, "reltol": self.rtol, "max_num_steps": 200000, "disable_internal_warnings": True}
         # dy/ds = tau f(y), s in [0, 1]: one integrator serves every step length tau
@@ -155,6 +166,10 @@ class Simulator:
         self._dae, self._opts = dae, opts
         self._integrators: dict[tuple[float, ...], ca.Function] = {}
         # a chunk of CHUNK output steps in one call, without restarting the integrator at each step
+        if chunk is not None:
+            if chunk < 1:
+                raise ValueError(f"chunk = {chunk}: the output steps per integrator call must be >= 1")
+            self.CHUNK = int(chunk)
         self._chunk_grid = np.linspace(0.0, 1.0, self.CHUNK + 1)[1:]
         self._g_chunk = engine.roots.map(self.CHUNK)
         self._g = engine.roots
@@ -282,6 +297,7 @@ class Simulator:
         max_time: float | None = None,
         min_stroke: float = 1e-4,
         section_timeout: float = 5.0,
+        start_on_section: bool = False,
     ) -> SimulationResult:
         """Integrate from ``x0`` (scaled; default the engine's initial state).
 
@@ -290,6 +306,10 @@ class Simulator:
         ``min_stroke`` or no section is crossed for ``section_timeout`` seconds (status ``no_cycle``).
         Otherwise it stops at ``t_end``.  ``keep_cycles`` keeps only the samples of the last cycles
         (default: all samples for ``t_end`` runs, the last 5 cycles for ``until_periodic``).
+        ``start_on_section``: ``x0`` lies on the Poincare section (the state of an earlier run's section,
+        or an extrapolation of such states), so t = 0 is recorded as a section and one cycle takes one
+        period instead of two.  Valve actions pending at that section in the earlier run are not carried
+        over (they are with zero delays).
         """
         sim = self.engine.config.simulation
         wall0 = time.perf_counter()
@@ -326,6 +346,12 @@ class Simulator:
         convergence: list[float] = []
         pending: list[tuple] = []  # (due time, valve index, action, trigger time, delay path)
         boundaries: list[Boundary] = []
+        if start_on_section:
+            if self._section_branch is None:
+                raise ValueError("start_on_section: the engine has no Poincare section branch")
+            sections.append((0.0, x.copy(), np.zeros(self.nq)))
+            boundaries.append(Boundary(time=0.0, roots=[], timed=[], u_before=u.copy(), u_after=u.copy(),
+                                       section=True, schedules=False))
         status, message = "finished", ""
         diffs: list[float] = []
         good_streak = 0
@@ -532,7 +558,7 @@ class Simulator:
         so it never fails.  The returned state lies just past the crossing (the root function has its new
         sign), within ~1e-12 s of it.  Returns (time offset, state, indices of the roots that fired).
         """
-        tol = 1e-12 * max(1.0, abs(t0))
+        tol = self.event_tolerance * max(1.0, abs(t0))
         g0 = self._roots(y0, u)
         d0 = self._gdot(y0, u)
         best_tau, best_y = tau, y_end

@@ -97,6 +97,14 @@ def test_newton_jacobian_and_solution_match_casadi_and_ipopt(engine_cycles):
     for w in (col.w, col.w * (1.0 + 1e-3 * rng.standard_normal(col.w.size))):
         ref = autodiff(w, pss.p).sparse()
         assert abs(problem.jacobian(w, pss.p) - ref).max() <= 1e-12 * abs(ref).max()
+        # Newton's residual (numpy, from the same constant matrices) is the CasADi constraint vector
+        g_ref = problem.residual(w, pss.p)
+        assert np.max(np.abs(problem._evaluate(w, pss.p)[0] - g_ref)) <= 1e-13 * max(np.max(np.abs(g_ref)), 1.0)
+    # the monodromy taken from Newton's last LU of the full Jacobian (at the iterate before the solution)
+    # equals the one from a fresh LU of the Jacobian without the periodicity rows (implicit
+    # differentiation with x_0 fixed): measured 2e-8 on U (round-off of two different factorisations of
+    # an ill-conditioned Jacobian); the multipliers need 1e-4 (acceptance)
+    assert np.max(np.abs(col.monodromy - problem.monodromy(col.w, pss.p))) < 1e-6
     x_start = col.x0.copy()
     x_start[engine.state_index("tank.m")] *= 1.001  # the exact trajectory from a slightly wrong start
     guess = problem.guess_by_integration(Simulator(engine), x_start, col.durations, pss.p)
@@ -123,6 +131,38 @@ def test_collocation_multipliers_match_exact_flow(engine_cycles):
     assert got[:3] == pytest.approx(ref[:3], abs=1e-4)
     assert got[-1] < 1e-6 and ref[-1] < 1e-6
     assert pss.summary()["stability"]["spectral_radius"] == pytest.approx(ref[0], abs=1e-4)
+
+
+def test_cycle_map_newton_step_and_section_start(engine_cycles):
+    """The warm-up's tools against the converged cycle and against plain simulation.
+
+    * ``start_on_section``: one cycle from a section state ends at the same state and time as the first
+      cycle of a plain run from that state (which needs two periods to see two sections);
+    * the lean warm-up simulator (no bookkeeping integrals) integrates the same states as the full one;
+    * a Newton step on the cycle map from 3 simulated cycles shrinks the distance to the cycle far more
+      than a simulated cycle does (that shrinks it by the largest multiplier, ~0.95)."""
+    from flpee_opt.periodic.pss import map_newton_step, warmup_simulator
+
+    _name, engine, _, pss = engine_cycles
+    col = pss.collocation
+    full = Simulator(engine)
+    plain = full.run(until_periodic=True, max_cycles=1, min_cycles=1, keep_cycles=1, x0=col.x0, u0=col.u[0])
+    start = full.run(until_periodic=True, max_cycles=1, min_cycles=1, keep_cycles=1, x0=col.x0, u0=col.u[0],
+                     start_on_section=True)
+    assert start.sections[0][0] == 0.0 and len(start.sections) == 2
+    assert start.sections[1][0] == pytest.approx(plain.sections[0][0], abs=1e-12)
+    assert np.max(np.abs(start.sections[1][1] - plain.sections[0][1])) < 1e-12
+    lean = Simulator(engine, bookkeeping=False).run(until_periodic=True, max_cycles=1, min_cycles=1, keep_cycles=1,
+                                                    x0=col.x0, u0=col.u[0], start_on_section=True)
+    assert lean.q.shape[1] == 0
+    assert np.max(np.abs(lean.sections[1][1] - start.sections[1][1])) < 1e-6  # rtol 1e-8, a different error control
+    options = PSSOptions()
+    sim = warmup_simulator(engine, pss.p, options)
+    run = sim.run(until_periodic=True, max_cycles=3, min_cycles=2, keep_cycles=1)
+    before = np.max(np.abs(run.sections[-2][1] - col.x0))
+    x_new, _ = map_newton_step(engine, sim, run, pss.p, options, {})
+    after = np.max(np.abs(x_new - col.x0))
+    assert after < 0.2 * before, (before, after)
 
 
 @pytest.mark.parametrize("sharpness, min_order", [(0.02, 3.0), (1.0, 2.0)])

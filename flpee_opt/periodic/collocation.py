@@ -134,6 +134,7 @@ class CollocationProblem:
 
         U = np.concatenate([np.tile(schedule.modes[phase_of[k]][:, None], (1, degree)) for k in range(K)], axis=1)
         self.U = U
+        self._U_dm = ca.DM(U)
         # interval k of phase j spans the fractions phi(i/N_j)..phi((i+1)/N_j) of T_j, phi(s) = s^grading:
         # short intervals right after each switch, where the gas spaces equalise quickly
         fractions = []
@@ -157,8 +158,10 @@ class CollocationProblem:
         A1 = np.kron(eye_K, C[1:, 1:])  # (K*degree, K*degree)
         D1 = np.kron(eye_K, D[1:, None])  # (K*degree, K)
 
-        def dm(A: np.ndarray) -> ca.DM:
-            return ca.sparsify(ca.DM(A))
+        def dm(A: np.ndarray) -> ca.DM:  # sparse DM from the nonzeros (a dense DM of (K d)^2 entries is slow)
+            cols, rows = np.nonzero(A.T)  # column-major order, as DM stores its nonzeros
+            return ca.DM(ca.Sparsity.triplet(A.shape[0], A.shape[1], rows.tolist(), cols.tolist()),
+                         A[rows, cols].tolist())
 
         spread = dm(np.kron(eye_K, np.ones((1, degree))))  # (K, K*degree)
         H_points = ca.mtimes(H.T, spread)  # interval length at every collocation point (1, K*degree)
@@ -209,6 +212,8 @@ class CollocationProblem:
         self._nlp = {"x": w, "g": g, "f": f, "p": P}
         self._ipopt_options = opts
         self._ipopt: ca.Function | None = None  # built on first use (Newton solves square problems without it)
+        self._column_orders: dict[str, np.ndarray] = {}  # fill-reducing column orders of the sparse LUs
+        self._last_lu: tuple[np.ndarray, np.ndarray, Any] | None = None  # (w, p, solve) of Newton's last LU
         self._unpack = ca.Function("unpack", [w], [X, XC, theta, Z])
         self._q = ca.Function("q", [w, P], [q_intervals])
         self._g_fn = ca.Function("g", [w, P], [g])
@@ -287,32 +292,114 @@ class CollocationProblem:
         self._J_const = sps.bmat(blocks, format="csr", dtype=float)
         assert self._J_const.shape == (self.n_g, self.n_w - len(self.free_idx))
         self._end_row0 = n_coll + n_cont
-        self._jac_end = ca.Function("jac_end", [w, P], [ca.jacobian(ca.vertcat(*g_end), w)])
+        end_expr = ca.vertcat(*g_end)
+        end_jac = ca.jacobian(end_expr, w)
+        self._end_fn = ca.Function("end", [w, P], [end_expr, end_jac])
+        # the residual in numpy from the same constant matrices (``residual`` is the CasADi reference)
+        self._A0_T, self._A1_T, self._D1_T = (sps.csr_matrix(A.T) for A in (A0, A1, D1))
+        self._D0 = D0
+        # the Jacobian's fixed sparsity pattern (CSC): constant part and variable triplets, duplicates summed
+        if self.free_idx:
+            return
+        const = self._J_const.tocoo()
+        end_rows, end_cols = (np.asarray(a) for a in end_jac.sparsity().get_triplet())
+        rows = np.concatenate([const.row, self._jf_rows, self._th_rows, self._end_row0 + end_rows])
+        cols = np.concatenate([const.col, self._jf_cols, self._th_cols, end_cols])
+        n_rows, n_cols = self._J_const.shape
+        keys, where = np.unique(cols.astype(np.int64) * n_rows + rows, return_inverse=True)
+        self._J_shape = (n_rows, n_cols)
+        self._J_indices = (keys % n_rows).astype(np.int32)
+        self._J_indptr = np.concatenate([[0], np.cumsum(np.bincount(keys // n_rows, minlength=n_cols))]).astype(np.int32)
+        self._J_nnz = keys.size
+        self._J_where_var = where[const.nnz:]
+        self._J_data_const = np.bincount(where[:const.nnz], weights=const.data, minlength=keys.size)
+        self._J_perm: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None  # for the kept order
+
+    def _evaluate(self, w: np.ndarray, p: np.ndarray, with_jacobian: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+        """Residual g(w, p) and the nonzeros of dg/dw on the fixed pattern (``_J_indices``, ``_J_indptr``),
+        from one mapped evaluation of f and df/dx at the collocation points (square problems)."""
+        nx, K, d = self.nx, self.K, self.degree
+        n_X, n_C = nx * (K + 1), nx * K * d
+        X = w[:n_X].reshape(K + 1, nx).T
+        XC = w[n_X:n_X + n_C].reshape(K * d, nx).T
+        theta = w[n_X + n_C:n_X + n_C + self.schedule.n_phases]
+        F, JF = self._point_map(XC, self._U_dm, p)
+        F = np.asarray(F)
+        h_points = self._h_factor * theta[self._phase_of_point]  # interval length at every point
+        X_starts = X[:, :K]
+        g_coll = (self._A0_T @ X_starts.T).T + (self._A1_T @ XC.T).T - F * h_points[None, :]
+        g_cont = X[:, 1:] - self._D0 * X_starts - (self._D1_T @ XC.T).T
+        g_end, J_end = self._end_fn(w, p)
+        g = np.concatenate([g_coll.ravel(order="F"), g_cont.ravel(order="F"), np.asarray(g_end).ravel(),
+                            X[:, K] - X[:, 0]])
+        if not with_jacobian:
+            return g, None
+        jf = np.asarray(JF.nonzeros())
+        vals = np.concatenate([-np.repeat(h_points, jf.size // h_points.size) * jf,
+                               -(F * self._h_factor[None, :]).ravel(order="F"), np.asarray(J_end.nonzeros())])
+        data = self._J_data_const + np.bincount(self._J_where_var, weights=vals, minlength=self._J_nnz)
+        return g, data
+
+    def _csc(self, data: np.ndarray):
+        import scipy.sparse as sps
+
+        return sps.csc_matrix((data, self._J_indices, self._J_indptr), shape=self._J_shape)
 
     def jacobian(self, w: np.ndarray, p: np.ndarray):
         """Exact dg/dw at (w, p) as a scipy CSC matrix (square problems: no design variables)."""
-        import scipy.sparse as sps
-
         if self.free_idx:
             raise ValueError("the assembled Jacobian is for square problems (no free parameters)")
-        _, XC, theta, _ = self._unpack(w)
-        F, JF = self._point_map(XC, ca.DM(self.U), p)
-        F = np.asarray(F)
-        jf = np.asarray(JF.nonzeros())
-        theta = np.asarray(theta).ravel()
-        h_points = self._h_factor * theta[self._phase_of_point]  # interval length at every point
-        vals_jf = -np.repeat(h_points, jf.size // h_points.size) * jf
-        vals_th = -(F * self._h_factor[None, :]).ravel(order="F")
-        end_coo = self._jac_end(w, p).sparse().tocoo()
-        rows = np.concatenate([self._jf_rows, self._th_rows, self._end_row0 + end_coo.row])
-        cols = np.concatenate([self._jf_cols, self._th_cols, end_coo.col])
-        vals = np.concatenate([vals_jf, vals_th, end_coo.data])
-        J_var = sps.csr_matrix((vals, (rows, cols)), shape=self._J_const.shape)
-        return (self._J_const + J_var).tocsc()
+        return self._csc(self._evaluate(np.asarray(w, dtype=float).ravel(), p)[1])
+
+    def _factor_jacobian(self, data: np.ndarray):
+        """Solve function of the sparse LU of the Jacobian with nonzeros ``data`` (see ``_factor``); the
+        column-permuted pattern of the kept order is built once."""
+        import scipy.sparse as sps
+        import scipy.sparse.linalg as spla
+
+        if self._J_perm is None:
+            if "J" not in self._column_orders:
+                return self._factor(self._csc(data), "J")
+            order = self._column_orders["J"]
+            starts, ends = self._J_indptr[order], self._J_indptr[order + 1]
+            lengths = ends - starts
+            take = np.repeat(starts - np.concatenate([[0], np.cumsum(lengths)[:-1]]), lengths) + np.arange(lengths.sum())
+            self._J_perm = (order, take, self._J_indices[take], np.concatenate([[0], np.cumsum(lengths)]).astype(np.int32))
+        order, take, indices, indptr = self._J_perm
+        lu = spla.splu(sps.csc_matrix((data[take], indices, indptr), shape=self._J_shape), permc_spec="NATURAL")
+
+        def solve(b: np.ndarray) -> np.ndarray:
+            y = lu.solve(b)
+            x = np.empty_like(y)
+            x[order] = y
+            return x
+
+        return solve
 
     def residual(self, w: np.ndarray, p: np.ndarray) -> np.ndarray:
         """The constraint vector g(w, p) of the NLP."""
         return np.asarray(self._g_fn(w, p)).ravel()
+
+    def _factor(self, A, key: str):
+        """Sparse LU (SuperLU) of ``A``; returns its solve function.  The fill-reducing column order
+        (COLAMD) of the first factorisation of each ``key`` is kept and reused: the sparsity pattern is
+        fixed by the mesh, and the ordering is about a third of the cost of a factorisation."""
+        import scipy.sparse.linalg as spla
+
+        order = self._column_orders.get(key)
+        if order is None:
+            lu = spla.splu(A.tocsc())
+            self._column_orders[key] = np.argsort(lu.perm_c)
+            return lu.solve
+        lu = spla.splu(A[:, order].tocsc(), permc_spec="NATURAL")
+
+        def solve(b: np.ndarray) -> np.ndarray:
+            y = lu.solve(b)
+            x = np.empty_like(y)
+            x[order] = y  # column i of A[:, order] is column order[i] of A
+            return x
+
+        return solve
 
     def solve_newton(self, p: np.ndarray, w0: np.ndarray, max_iter: int = 15, tol: float = 1e-10,
                      ) -> tuple[np.ndarray, str, int, bool]:
@@ -324,10 +411,10 @@ class CollocationProblem:
         falling (round-off floor of the LU solve).  Returns (w, status, iterations, converged); the status
         names the reason of a failure.
         """
-        import scipy.sparse.linalg as spla
 
         w = np.asarray(w0, dtype=float).copy()
-        g = self.residual(w, p)
+        p = np.asarray(p, dtype=float)
+        g, data = self._evaluate(w, p)
         merit = float(g @ g)  # the Newton step is a descent direction of |g|_2^2 (Armijo line search)
         norm = float(np.max(np.abs(g)))
         lb = self.lbx[: w.size]
@@ -336,7 +423,9 @@ class CollocationProblem:
             if norm <= tol:
                 return w, "Newton_Converged", it, True
             try:
-                dw = spla.splu(self.jacobian(w, p)).solve(-g)
+                solve = self._factor_jacobian(data)
+                dw = solve(-g)
+                self._last_lu = (w.copy(), p.copy(), solve)
             except RuntimeError as exc:
                 return w, f"Newton_Singular_Jacobian ({exc})", it, False
             if not np.all(np.isfinite(dw)):
@@ -347,7 +436,7 @@ class CollocationProblem:
                 # distance to that bound instead of cutting the whole step (which would stall Newton)
                 w_try = w + alpha * dw
                 w_try[bounded] = np.maximum(w_try[bounded], lb[bounded] + 0.5 * (w[bounded] - lb[bounded]))
-                g_try = self.residual(w_try, p)
+                g_try, data_try = self._evaluate(w_try, p)
                 merit_try = float(g_try @ g_try)
                 if np.isfinite(merit_try) and merit_try <= (1.0 - 2e-4 * alpha) * merit:
                     break
@@ -357,7 +446,7 @@ class CollocationProblem:
                     return w, "Newton_Converged", it, True
                 return w, f"Newton_Line_Search_Failed (max|g| {norm:.2e})", it, False
             previous = norm
-            w, g, merit = w_try, g_try, merit_try
+            w, g, data, merit = w_try, g_try, data_try, merit_try
             norm = float(np.max(np.abs(g)))
             if norm <= 100.0 * tol and norm > 0.5 * previous:
                 # no longer quadratic near 1e-10: the round-off floor of the LU solve (ill-conditioned
@@ -367,6 +456,8 @@ class CollocationProblem:
                 print(f"Newton {it + 1:3d}: max|g| {norm:.3e}, step {alpha:.3g}, max|dw| {np.max(np.abs(dw)):.3e}")
         if norm <= tol:
             return w, "Newton_Converged", max_iter, True
+        if norm <= 100.0 * tol:  # oscillating at the round-off floor of the LU solve
+            return w, f"Newton_Converged (round-off floor, max|g| {norm:.1e})", max_iter, True
         return w, f"Newton_Maximum_Iterations (max|g| {norm:.2e})", max_iter, False
 
     def floquet(self, sol: CollocationSolution) -> tuple[np.ndarray, np.ndarray]:
@@ -385,29 +476,53 @@ class CollocationProblem:
         sparse LU of the constraint Jacobian (``jacobian``; IPOPT's for design problems).  Design variables
         are held fixed.
         """
+        monodromy = self._monodromy_from_newton(sol) if not self.free_idx else None
+        if monodromy is None:
+            monodromy = self.monodromy(sol.w, sol.p_nlp)
+        return monodromy, np.linalg.eigvals(monodromy)
+
+    def _monodromy_from_newton(self, sol: CollocationSolution) -> np.ndarray | None:
+        """M from the LU of the full Jacobian J that Newton factorised last, if it was factorised within
+        1e-8 of the solution (None otherwise).  With w = (x_0, z) and the periodicity rows X_K - x_0 last,
+        the solution A of J A = [0; I] has (M - I)^-1 as its first nx rows, so M = I + (A[:nx])^-1:
+        no new factorisation."""
+        if self._last_lu is None or sol.p_nlp is None:
+            return None
+        w_lu, p_lu, solve = self._last_lu
+        if (w_lu.size != sol.w.size or not np.array_equal(p_lu, sol.p_nlp)
+                or np.max(np.abs(w_lu - sol.w)) > 1e-8 * max(1.0, float(np.max(np.abs(sol.w))))):
+            return None
+        nx = self.nx
+        rhs = np.zeros((self.n_g, nx))
+        rhs[self.n_g - nx:, :] = np.eye(nx)
+        A = solve(rhs)[:nx, :]
+        try:
+            return np.eye(nx) + np.linalg.inv(A)
+        except np.linalg.LinAlgError:
+            return None
+
+    def monodromy(self, w: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """dX_K/dx_0 of the discretised flow through the schedule at the trajectory ``w`` (see ``floquet``);
+        ``w`` need not be periodic (the linearised Poincare map of a trajectory near the cycle)."""
         import scipy.sparse as sps
-        import scipy.sparse.linalg as spla
 
         if self.free_idx:
-            J = self.solver.get_function("nlp_jac_g")(sol.w, sol.p_nlp)[-1]
+            J = self.solver.get_function("nlp_jac_g")(w, p)[-1]
             J = J.tocsc() if hasattr(J, "tocsc") else sps.csc_matrix(J)
         else:
-            J = self.jacobian(sol.w, sol.p_nlp)
+            J = self.jacobian(w, p)
         nx, K = self.nx, self.K
         n_z_free = len(self.free_idx)
         rows = np.arange(self.n_g - nx)  # every equation but periodicity (the last nx)
-        cols_x0 = np.arange(nx)
-        cols_z = np.arange(nx, self.n_w - n_z_free)
         Jr = J[rows, :]
-        Jz = Jr[:, cols_z].tocsc()
-        Jx0 = Jr[:, cols_x0].toarray()
+        Jz = Jr[:, nx:self.n_w - n_z_free].tocsc()
+        Jx0 = Jr[:, :nx].toarray()
         try:
-            dz = -spla.splu(Jz).solve(Jx0)
+            dz = -self._factor(Jz, "Jz")(Jx0)
         except RuntimeError as exc:  # singular: e.g. an event condition that does not depend on the state
             raise RuntimeError(f"collocation Jacobian is singular, no monodromy matrix: {exc}") from exc
         end = np.arange(nx * K, nx * (K + 1)) - nx  # X[:, K] in z (z starts after x_0)
-        monodromy = dz[end, :]
-        return monodromy, np.linalg.eigvals(monodromy)
+        return dz[end, :]
 
     # ---------------------------------------------------------------------------------------------
     def mesh_times(self, durations: np.ndarray) -> tuple[list[float], list[float]]:

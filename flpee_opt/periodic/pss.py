@@ -2,22 +2,28 @@
 
 ``periodic_steady_state(engine)``:
 
-1. **Warm-up** by the time-stepping simulator (same model, same events) for a few cycles, accelerated by
-   reduced-rank extrapolation (RRE) of the states at the Poincare section: the slow modes (buffer tank)
-   that would take hundreds of cycles to settle are extrapolated, then a few more cycles are simulated
-   from the extrapolated state, and so on.  If the engine dies during the warm-up the verdict is
+1. **Warm-up**: ``warmup_cycles`` (3) cycles of the time-stepping simulator (same model, same events) from
+   the start, so that the fast modes decay.  The simulator is a lean one (``warmup_simulator``: no
+   bookkeeping integrals, rtol 1e-6): it only makes a guess.  If the engine dies here the verdict is
    "no self-sustained cycle", with the evidence (stroke, time) in the message: a resting solution is
    never returned as a cycle.
-2. **Schedule** of the last simulated cycle (phases, modes, the events that end them).
-3. **Collocation** on the event-aligned multi-phase mesh (``collocation.CollocationProblem``), warm-started
-   with the exact trajectory integrated through the schedule; the square system is solved by damped Newton
-   with the exact sparse Jacobian, IPOPT taking over when Newton fails.
-4. **Consistency** of the solution with its schedule (check-valve lifts inside their regimes, the sliding
+2. **Newton step on the cycle map**: the slow modes (the buffer tank's mass and temperature, multipliers
+   up to ~0.95, hundreds of cycles to settle) are solved for instead of waited for:
+   x_new = x_a + (I - M)^-1 (P(x_a) - x_a), with x_a -> P(x_a) the last simulated cycle and M its
+   linearised cycle map from the collocation equations on a coarse mesh (``map_newton_step``).
+3. **Schedule** of the last simulated cycle (phases, modes, the events that end them).
+4. **Collocation** on the event-aligned multi-phase mesh (``collocation.CollocationProblem``) from the
+   exact trajectory integrated from x_new through the schedule; the square system is solved by damped
+   Newton with the exact sparse Jacobian.  If Newton fails, one cycle is simulated from x_new and steps
+   2-4 are repeated (up to ``map_steps``); after that the robust path takes over: a warm-up accelerated by
+   reduced-rank extrapolation (RRE) of the section states, Newton then IPOPT, and last time-stepping to
+   decide the verdict.
+5. **Consistency** of the solution with its schedule (check-valve lifts inside their regimes, the sliding
    direction of each column, no acting level crossing inside a phase); if violated, the schedule is
    re-derived by simulating one cycle from the solution and the solve repeated.
-5. **Stability**: Floquet multipliers of the cycle from the collocation equations (the linearised
-   Poincare map by implicit differentiation, ``CollocationProblem.floquet``, one sparse LU).
-6. Optionally (``shooting_check``) **shooting** (``shooting.CycleShooting``): Newton on the cycle map with
+6. **Stability**: Floquet multipliers of the cycle from the collocation equations (the linearised
+   Poincare map by implicit differentiation, ``CollocationProblem.floquet``, from Newton's last LU).
+7. Optionally (``shooting_check``) **shooting** (``shooting.CycleShooting``): Newton on the cycle map with
    exact CVODES sensitivities from the collocation solution (a second method), with its own multipliers.
 """
 
@@ -49,7 +55,13 @@ class PSSOptions:
     scheme: str = "radau"
     grading: float = 2.0
     warmup_cycles: int = 3
-    rre_rounds: int = 2
+    # the warm-up only makes a guess: a lean simulator (no bookkeeping integrals, looser tolerances)
+    warmup_rtol: float = 1e-6
+    warmup_event_tolerance: float = 1e-7  # s
+    map_steps: int = 3  # Newton steps on the cycle map (each followed by a collocation attempt)
+    map_intervals: int = 40  # collocation intervals of the coarse mesh that linearises the cycle map
+    map_tolerance: float = 2e-4  # section defect (scaled) at which the collocation solve takes over
+    rre_rounds: int = 2  # reduced-rank extrapolation rounds when the map steps do not converge
     rre_tolerance: float = 1e-5  # stop extrapolating once the section state jumps less than this
     floquet: bool = True  # Floquet multipliers from the collocation equations (cheap)
     shooting_check: bool = False  # Newton shooting on the exact flow as a second method (~1-3 s more)
@@ -167,16 +179,68 @@ def rre_extrapolate(states: list[np.ndarray]) -> np.ndarray:
 
 
 def _stroke(result: SimulationResult) -> float | None:
-    summary_columns = cycle_summary(result).get("columns", {})
-    strokes = [c["stroke_m"] for c in summary_columns.values()]
+    """Smallest stroke (m) among the columns over the last cycle of a run, from its samples (which include
+    the dead-centre events)."""
+    if len(result.sections) < 2 or len(result.t) == 0:
+        return None
+    engine = result.engine
+    last = result.t >= result.sections[-2][0] - 1e-12
+    strokes = []
+    for column in engine.config.columns:
+        i = engine.state_index(f"{column.name}.x")
+        x = result.x[last, i] * engine.x_scale[i]
+        strokes.append(float(np.max(x) - np.min(x)))
     return min(strokes) if strokes else None
 
 
+def _section_defect(run: SimulationResult) -> float:
+    """max |x(section k) - x(section k-1)| over the scaled states, for the last two sections."""
+    return float(np.max(np.abs(run.sections[-1][1] - run.sections[-2][1])))
+
+
+def _structure_key(schedule: CycleSchedule) -> tuple:
+    return tuple(schedule.ends), tuple(np.asarray(u, dtype=float).tobytes() for u in schedule.modes)
+
+
+def map_newton_step(engine: Engine, sim: Simulator, run: SimulationResult, p: np.ndarray, options: PSSOptions,
+                    problems: dict[tuple, CollocationProblem]) -> tuple[np.ndarray, CycleSchedule]:
+    """A Newton step on the cycle (Poincare) map P from the last simulated cycle x_a -> x_b = P(x_a):
+
+        x_new = x_a + (I - M)^-1 (x_b - x_a),      M = dP/dx at x_a,
+
+    with M the linearised map of the discretised flow through the cycle's own schedule on a coarse mesh
+    of ``map_intervals`` intervals (``CollocationProblem.monodromy`` at the trajectory integrated from x_a:
+    one sparse LU).  A step that would take a mass or a temperature below a fifth of its value is
+    shortened.  Returns x_new and the cycle's schedule; ``problems`` caches the coarse problems by
+    schedule structure."""
+    schedule, x_a, _ = schedule_from_simulation(run)
+    key = _structure_key(schedule)
+    problem = problems.get(key)
+    if problem is None:
+        problem = problems[key] = CollocationProblem(engine, schedule, n_intervals=options.map_intervals,
+                                                     degree=options.degree, scheme=options.scheme,
+                                                     grading=options.grading)
+    w = problem.guess_by_integration(sim, x_a, schedule.durations, p)
+    M = problem.monodromy(w, p)
+    x_b = run.sections[-1][1]
+    step = np.linalg.solve(np.eye(len(x_a)) - M, x_b - x_a)
+    if not np.all(np.isfinite(step)):
+        raise RuntimeError("non-finite Newton step on the cycle map")
+    positive = np.array([s.name.endswith(".m") or s.name.endswith(".T") for s in engine.states])
+    alpha = 1.0
+    while np.any((x_a + alpha * step)[positive] < 0.2 * x_a[positive]) and alpha > 1e-3:
+        alpha *= 0.5
+    return x_a + alpha * step, schedule
+
+
 def warm_up(sim: Simulator, options: PSSOptions, x0: np.ndarray | None = None, u0: np.ndarray | None = None,
-            ) -> tuple[SimulationResult | None, str, int]:
-    """Simulate to near-periodic operation with RRE acceleration; returns (last run, message, cycles)."""
+            on_section: bool = False) -> tuple[SimulationResult | None, str, int]:
+    """Simulate to near-periodic operation with reduced-rank extrapolation (RRE) of the section states;
+    returns (last run, message, cycles simulated), the run None when the engine dies.  ``on_section``: x0
+    lies on the Poincare section (a state of an earlier run's section)."""
     m = options.warmup_cycles
-    run = sim.run(until_periodic=True, max_cycles=m + 1, min_cycles=2, keep_cycles=1, x0=x0, u0=u0)
+    run = sim.run(until_periodic=True, max_cycles=m + 1, min_cycles=2, keep_cycles=1, x0=x0, u0=u0,
+                  start_on_section=on_section, min_stroke=options.min_stroke)
     cycles = run.cycles
     if run.status in ("no_cycle", "stopped"):
         return None, run.message, cycles
@@ -186,12 +250,12 @@ def warm_up(sim: Simulator, options: PSSOptions, x0: np.ndarray | None = None, u
     for _ in range(options.rre_rounds):
         guess = rre_extrapolate(history[-(m + 2):])
         nxt = sim.run(until_periodic=True, max_cycles=m + 1, min_cycles=2, keep_cycles=1, x0=guess,
-                      u0=run.u_final)
+                      u0=run.u_final, start_on_section=True, min_stroke=options.min_stroke)
         cycles += nxt.cycles
         if nxt.status in ("no_cycle", "stopped"):
             # the extrapolation may have overshot: fall back on plain simulation from the last state
             nxt = sim.run(until_periodic=True, max_cycles=m + 1, min_cycles=2, keep_cycles=1, x0=run.x_final,
-                          u0=run.u_final)
+                          u0=run.u_final, start_on_section=True, min_stroke=options.min_stroke)
             cycles += nxt.cycles
             if nxt.status in ("no_cycle", "stopped"):
                 return None, nxt.message, cycles
@@ -252,77 +316,180 @@ def check_consistency(engine: Engine, schedule: CycleSchedule, sol: CollocationS
     return problems
 
 
+def warmup_simulator(engine: Engine, p: np.ndarray, options: PSSOptions) -> Simulator:
+    """The simulator of the warm-up and of the collocation guess: the same model and events, without the
+    bookkeeping integrals and with the looser ``warmup_rtol`` and ``warmup_event_tolerance`` (it makes a
+    guess; the collocation solve fixes the accuracy)."""
+    return Simulator(engine, p, rtol=options.warmup_rtol, atol=0.1 * options.warmup_rtol,
+                     event_tolerance=options.warmup_event_tolerance, bookkeeping=False)
+
+
 def periodic_steady_state(engine: Engine, p: np.ndarray | None = None, options: PSSOptions | None = None,
                           x_start: np.ndarray | None = None, u_start: np.ndarray | None = None) -> PSSResult:
     """Find the periodic cycle of ``engine`` (see module docstring)."""
     options = options or PSSOptions()
     p = engine.p_values.copy() if p is None else np.asarray(p, dtype=float)
     timings: dict[str, float] = {}
-    sim = Simulator(engine, p)
     t0 = time.perf_counter()
-    run, message, cycles = warm_up(sim, options, x_start, u_start)
+    sim = warmup_simulator(engine, p, options)
+    m = options.warmup_cycles
+    run = sim.run(until_periodic=True, max_cycles=m, min_cycles=min(2, m), keep_cycles=1, x0=x_start, u0=u_start,
+                  min_stroke=options.min_stroke)
+    cycles = run.cycles
     timings["warmup_s"] = time.perf_counter() - t0
-    if run is None:
-        return PSSResult("no_cycle", f"no self-sustained cycle: {message}", engine, p, timings=timings,
-                         warmup_cycles=cycles)
-    stroke = _stroke(run)
-    if stroke is not None and stroke < options.min_stroke:
-        return PSSResult("no_cycle", f"no self-sustained cycle: stroke {stroke:.3g} m after {cycles} cycles",
-                         engine, p, timings=timings, warmup=run, warmup_cycles=cycles)
-    result = solve_from_run(engine, p, sim, run, options, timings, cycles)
+    dead = _dead(engine, p, run, cycles, options, timings)
+    if dead is not None:
+        return dead
+    natural = run  # the engine's own trajectory from its start (the map steps and RRE jump off it)
+    # Newton on the cycle map, each step followed by the collocation solve (Newton only) from its state
+    fine: dict[tuple, CollocationProblem] = {}
+    coarse: dict[tuple, CollocationProblem] = {}
+    first = ""
+    unstable: PSSResult | None = None
+    for step in range(options.map_steps):
+        t0 = time.perf_counter()
+        try:
+            if _section_defect(run) <= options.map_tolerance:
+                schedule, x_new, _ = schedule_from_simulation(run)
+            else:
+                x_new, schedule = map_newton_step(engine, sim, run, p, options, coarse)
+        except (ScheduleError, RuntimeError, np.linalg.LinAlgError) as exc:
+            first = f"map step {step + 1}: {exc}"
+            break
+        finally:
+            timings["map_steps_s"] = timings.get("map_steps_s", 0.0) + time.perf_counter() - t0
+        result = solve_from_schedule(engine, p, sim, schedule, x_new, options, timings, cycles, fine, method="newton")
+        if result.verdict == "cycle":
+            result.message += f" (warm-up of {cycles} cycles, {step + 1} map steps)"
+            if result.stable is not False:
+                return result
+            # Newton finds unstable cycles too (e.g. one with the tank below the discharge pressure, whose
+            # equilibrium is unstable): the engine cannot run on it, so time-stepping decides below
+            unstable = result
+            break
+        first = result.message
+        t0 = time.perf_counter()
+        nxt = sim.run(until_periodic=True, max_cycles=1, min_cycles=1, keep_cycles=1, x0=x_new, u0=run.u_final,
+                      start_on_section=True, min_stroke=options.min_stroke)
+        timings["warmup_s"] += time.perf_counter() - t0
+        cycles += nxt.cycles
+        if nxt.status in ("no_cycle", "stopped") or len(nxt.sections) < 2 or (
+                _section_defect(nxt) > 2.0 * _section_defect(run)):
+            break  # the step went wrong: continue from the last good cycle
+        run = nxt
+    if unstable is not None:
+        result = unstable
+    else:
+        # the robust path: RRE-accelerated warm-up, Newton then IPOPT, then time-stepping to decide
+        t0 = time.perf_counter()
+        longer, message, more = warm_up(sim, options, run.sections[-1][1], run.u_final, on_section=True)
+        timings["warmup_s"] += time.perf_counter() - t0
+        cycles += more
+        if longer is None:
+            return PSSResult("no_cycle", f"no self-sustained cycle: {message}", engine, p, timings=timings,
+                             warmup_cycles=cycles)
+        dead = _dead(engine, p, longer, cycles, options, timings)
+        if dead is not None:
+            return dead
+        run = longer
+        result = solve_from_run(engine, p, sim, run, options, timings, cycles, fine)
+        if first and result.verdict == "cycle":
+            result.message += f" (after the map steps failed: {first})"
     unstable = result.verdict == "cycle" and result.stable is False
     if (result.verdict == "failed" or unstable) and options.fallback_cycles > 0:
         # an unstable cycle is not one the engine can run on: the warm-up may have stopped short of the
         # attractor (e.g. before the tank reached the discharge pressure), so let time-stepping decide
         first = result.message
-        # let the time-stepper decide: run on from the last simulated state until periodic or dead
+        # let the time-stepper decide: run on along the engine's own trajectory (not from an extrapolated
+        # state, which may lie on the far side of an unstable cycle) until periodic or dead
         t0 = time.perf_counter()
-        longer = sim.run(until_periodic=True, max_cycles=options.fallback_cycles, keep_cycles=1, x0=run.x_final,
-                         u0=run.u_final)
+        accurate = Simulator(engine, p)  # the verdict is the engine's own time-stepping, at its own tolerances
+        longer = accurate.run(until_periodic=True, max_cycles=options.fallback_cycles, keep_cycles=1,
+                              x0=natural.x_final, u0=natural.u_final, start_on_section=True)
         timings["fallback_s"] = time.perf_counter() - t0
         cycles += longer.cycles
         if longer.status in ("no_cycle", "stopped"):
             return PSSResult("no_cycle", f"no self-sustained cycle: {longer.message} (collocation had failed: "
                              f"{result.message})", engine, p, timings=timings, warmup=longer, warmup_cycles=cycles)
         if longer.status == "periodic":
-            result = solve_from_run(engine, p, sim, longer, options, timings, cycles)
+            result = solve_from_run(engine, p, sim, longer, options, timings, cycles, fine)
             result.message += (f" (after a fallback of {longer.cycles} time-stepping cycles; first attempt: "
                                f"{first})")
     return result
 
 
+def _dead(engine: Engine, p: np.ndarray, run: SimulationResult, cycles: int, options: PSSOptions,
+          timings: dict[str, float]) -> PSSResult | None:
+    """The "no self-sustained cycle" verdict when a warm-up run shows the engine stopping, else None."""
+    if run.status in ("no_cycle", "stopped"):
+        return PSSResult("no_cycle", f"no self-sustained cycle: {run.message}", engine, p, timings=timings,
+                         warmup=run, warmup_cycles=cycles)
+    stroke = _stroke(run)
+    if stroke is not None and stroke < options.min_stroke:
+        return PSSResult("no_cycle", f"no self-sustained cycle: stroke {stroke:.3g} m after {cycles} cycles",
+                         engine, p, timings=timings, warmup=run, warmup_cycles=cycles)
+    if len(run.sections) < 2:
+        return PSSResult("no_cycle", f"no self-sustained cycle: {run.message}", engine, p, timings=timings,
+                         warmup=run, warmup_cycles=cycles)
+    return None
+
+
 def solve_from_run(engine: Engine, p: np.ndarray, sim: Simulator, run: SimulationResult, options: PSSOptions,
-                   timings: dict[str, float], cycles: int) -> PSSResult:
+                   timings: dict[str, float], cycles: int,
+                   problems: dict[tuple, CollocationProblem] | None = None) -> PSSResult:
     """Steps 2-5 of the module docstring, from a near-periodic simulation ``run``."""
+    try:
+        schedule, xa, _ = schedule_from_simulation(run)
+    except ScheduleError as exc:
+        return PSSResult("failed", f"cannot derive the cycle's schedule: {exc}", engine, p, timings=timings,
+                         warmup=run, warmup_cycles=cycles)
+    return solve_from_schedule(engine, p, sim, schedule, xa, options, timings, cycles, problems)
+
+
+def solve_from_schedule(engine: Engine, p: np.ndarray, sim: Simulator, schedule: CycleSchedule,
+                        x_start: np.ndarray, options: PSSOptions, timings: dict[str, float], cycles: int,
+                        problems: dict[tuple, CollocationProblem] | None = None,
+                        method: str = "auto") -> PSSResult:
+    """Collocation through ``schedule`` from the trajectory integrated from ``x_start`` (a state on the
+    section), with ``method`` ('auto': Newton, then IPOPT); when the solution leaves its schedule, the schedule
+    is re-derived from one simulated cycle from the solution and the solve repeated.  ``problems`` caches
+    the problems (``n_intervals``) by schedule structure."""
+    problems = {} if problems is None else problems
     result = None
     for _attempt in range(options.max_schedule_updates):
-        try:
-            schedule, xa, _ = schedule_from_simulation(run)
-        except ScheduleError as exc:
-            return PSSResult("failed", f"cannot derive the cycle's schedule: {exc}", engine, p, timings=timings,
-                             warmup=run, warmup_cycles=cycles)
         t0 = time.perf_counter()
-        problem = CollocationProblem(engine, schedule, n_intervals=options.n_intervals, degree=options.degree,
-                                     scheme=options.scheme, grading=options.grading, verbose=options.verbose)
+        key = _structure_key(schedule)
+        problem = problems.get(key)
+        if problem is None:
+            problem = problems[key] = CollocationProblem(
+                engine, schedule, n_intervals=options.n_intervals, degree=options.degree, scheme=options.scheme,
+                grading=options.grading, verbose=options.verbose)
         timings["build_s"] = timings.get("build_s", 0.0) + time.perf_counter() - t0
         t0 = time.perf_counter()
-        w0 = problem.guess_by_integration(sim, xa, schedule.durations, p)
+        w0 = problem.guess_by_integration(sim, x_start, schedule.durations, p)
         timings["guess_s"] = timings.get("guess_s", 0.0) + time.perf_counter() - t0
-        sol = problem.solve(p, w0)
+        sol = problem.solve(p, w0, method=method)
         timings["solve_s"] = timings.get("solve_s", 0.0) + sol.wall_time_s
-        result = PSSResult("cycle" if sol.success else "failed", "", engine, p, schedule=schedule, collocation=sol,
-                           warmup=run, timings=timings, warmup_cycles=cycles, problem=problem)
+        result = PSSResult("cycle" if sol.success else "failed", "", engine, p, schedule=problem.schedule,
+                           collocation=sol, timings=timings, warmup_cycles=cycles, problem=problem)
         if not sol.success:
             result.message = (f"collocation failed: {sol.solver} status {sol.status} after {sol.iterations} iterations, "
                               f"max defect {sol.max_defect:.2e} (hint: increase the number of intervals, or "
                               "simulate longer before solving with a larger warmup_cycles)")
             return result
-        problems = check_consistency(engine, schedule, sol)
-        if not problems:
+        problems_found = check_consistency(engine, problem.schedule, sol)
+        if not problems_found:
             break
         # the solution left its schedule: re-derive it from one simulated cycle from the solution
-        run = sim.run(until_periodic=True, max_cycles=2, min_cycles=1, keep_cycles=1, x0=sol.x0, u0=sol.u[0])
-        result.message = "; ".join(problems)
+        result.message = "; ".join(problems_found)
+        run = sim.run(until_periodic=True, max_cycles=1, min_cycles=1, keep_cycles=1, x0=sol.x0, u0=sol.u[0],
+                      start_on_section=True)
+        try:
+            schedule, x_start, _ = schedule_from_simulation(run)
+        except ScheduleError as exc:
+            result.verdict = "failed"
+            result.message = f"the cycle left its schedule ({result.message}) and no new one: {exc}"
+            return result
     else:
         result.verdict = "failed"
         result.message = f"the cycle keeps leaving its schedule: {result.message}"
