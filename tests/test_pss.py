@@ -88,6 +88,7 @@ def test_newton_jacobian_and_solution_match_casadi_and_ipopt(engine_cycles):
     constraints (at the solution and at a perturbed point), and IPOPT from the same guess reaches the same
     cycle (a second solver)."""
     import casadi as ca
+    import scipy.sparse.linalg as spla
 
     name, engine, _, pss = engine_cycles
     problem, col = pss.problem, pss.collocation
@@ -99,12 +100,17 @@ def test_newton_jacobian_and_solution_match_casadi_and_ipopt(engine_cycles):
         assert abs(problem.jacobian(w, pss.p) - ref).max() <= 1e-12 * abs(ref).max()
         # Newton's residual (numpy, from the same constant matrices) is the CasADi constraint vector
         g_ref = problem.residual(w, pss.p)
-        assert np.max(np.abs(problem._evaluate(w, pss.p)[0] - g_ref)) <= 1e-13 * max(np.max(np.abs(g_ref)), 1.0)
-    # the monodromy taken from Newton's last LU of the full Jacobian (at the iterate before the solution)
-    # equals the one from a fresh LU of the Jacobian without the periodicity rows (implicit
-    # differentiation with x_0 fixed): measured 2e-8 on U (round-off of two different factorisations of
-    # an ill-conditioned Jacobian); the multipliers need 1e-4 (acceptance)
-    assert np.max(np.abs(col.monodromy - problem.monodromy(col.w, pss.p))) < 1e-6
+        g, data = problem._evaluate(w, pss.p)
+        assert np.max(np.abs(g - g_ref)) <= 1e-13 * max(np.max(np.abs(g_ref)), 1.0)
+        # the condensed Newton step (collocation unknowns eliminated per interval) solves the full system
+        # as the sparse LU of the whole Jacobian does
+        step = problem._condensed_factor(data, -g)[1]
+        ref_step = spla.splu(ref.tocsc()).solve(-g)
+        assert np.max(np.abs(step - ref_step)) <= 1e-9 * np.max(np.abs(ref_step))
+    # the monodromy from the condensed solve of the full Jacobian (periodicity rows included) equals the
+    # one from a sparse LU of the Jacobian without the periodicity rows (implicit differentiation with
+    # x_0 fixed): two factorisations of different matrices, measured 5e-14 apart
+    assert np.max(np.abs(col.monodromy - problem.monodromy(col.w, pss.p))) < 1e-10
     x_start = col.x0.copy()
     x_start[engine.state_index("tank.m")] *= 1.001  # the exact trajectory from a slightly wrong start
     guess = problem.guess_by_integration(Simulator(engine), x_start, col.durations, pss.p)

@@ -213,7 +213,6 @@ class CollocationProblem:
         self._ipopt_options = opts
         self._ipopt: ca.Function | None = None  # built on first use (Newton solves square problems without it)
         self._column_orders: dict[str, np.ndarray] = {}  # fill-reducing column orders of the sparse LUs
-        self._last_lu: tuple[np.ndarray, np.ndarray, Any] | None = None  # (w, p, solve) of Newton's last LU
         self._unpack = ca.Function("unpack", [w], [X, XC, theta, Z])
         self._q = ca.Function("q", [w, P], [q_intervals])
         self._g_fn = ca.Function("g", [w, P], [g])
@@ -259,7 +258,9 @@ class CollocationProblem:
         xs, us, ps = ca.SX.sym("x", nx), ca.SX.sym("u", engine.u.numel()), ca.SX.sym("p", engine.p.numel())
         f = engine.rhs(xs, us, ps)
         jac = ca.jacobian(f, xs)
-        point = ca.Function("point", [xs, us, ps], [f, jac])
+        # the Jacobian's nonzeros as a dense column (column-major order of its sparsity): the mapped output
+        # is then a dense matrix, cheap to hand to numpy
+        point = ca.Function("point", [xs, us, ps], [f, ca.vertcat(*jac.nonzeros())])
         self._point_map = point.map(n_pts)
         rows_b, cols_b = jac.sparsity().get_triplet()
         rows_b, cols_b = np.asarray(rows_b), np.asarray(cols_b)
@@ -314,6 +315,7 @@ class CollocationProblem:
         self._J_where_var = where[const.nnz:]
         self._J_data_const = np.bincount(where[:const.nnz], weights=const.data, minlength=keys.size)
         self._J_perm: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None  # for the kept order
+        self._condensing = self._condensing_plan()
 
     def _evaluate(self, w: np.ndarray, p: np.ndarray, with_jacobian: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
         """Residual g(w, p) and the nonzeros of dg/dw on the fixed pattern (``_J_indices``, ``_J_indptr``),
@@ -334,7 +336,7 @@ class CollocationProblem:
                             X[:, K] - X[:, 0]])
         if not with_jacobian:
             return g, None
-        jf = np.asarray(JF.nonzeros())
+        jf = np.asarray(JF).ravel(order="F")
         vals = np.concatenate([-np.repeat(h_points, jf.size // h_points.size) * jf,
                                -(F * self._h_factor[None, :]).ravel(order="F"), np.asarray(J_end.nonzeros())])
         data = self._J_data_const + np.bincount(self._J_where_var, weights=vals, minlength=self._J_nnz)
@@ -351,12 +353,119 @@ class CollocationProblem:
             raise ValueError("the assembled Jacobian is for square problems (no free parameters)")
         return self._csc(self._evaluate(np.asarray(w, dtype=float).ravel(), p)[1])
 
+    def _condensing_plan(self) -> dict[str, Any] | None:
+        """Index maps that condense the Newton system onto the interval-start states and the durations.
+
+        The unknowns of interval k at its collocation points, XC_k (nx d of them), appear only in the
+        collocation equations of interval k (block B_k, with X_k and theta_j(k) as the other unknowns:
+        block E_k) and in its continuity equation (block G_k).  Eliminating them,
+
+            XC_k = B_k^-1 (b_k - E_k [X_k; theta_j]),
+
+        leaves the system of the continuity, phase-end and periodicity equations in (X, theta),
+        S = R - sum_k G_k B_k^-1 E_k, of size nx (K+1) + M instead of nx (K+1) + nx K d + M: batched dense
+        algebra on the K blocks plus one small sparse LU.  Returns None if the pattern does not have this
+        structure (the full sparse LU is used then)."""
+        nx, K, d = self.nx, self.K, self.degree
+        nd, n_X, n_C = nx * d, nx * (K + 1), nx * K * d
+        rr = self._J_indices.astype(np.int64)
+        cc = np.repeat(np.arange(self._J_shape[1], dtype=np.int64), np.diff(self._J_indptr))
+        c_row, c_col = rr < n_C, (cc >= n_X) & (cc < n_X + n_C)
+        # B: collocation rows x collocation unknowns, block diagonal
+        sel_B = np.flatnonzero(c_row & c_col)
+        if np.any(rr[sel_B] // nd != (cc[sel_B] - n_X) // nd):
+            return None
+        pos_B = (rr[sel_B] // nd) * nd * nd + (rr[sel_B] % nd) * nd + (cc[sel_B] - n_X) % nd
+        # E: collocation rows x (X_k, theta_j(k)) -> (K, nd, nx + 1)
+        sel_E = np.flatnonzero(c_row & ~c_col)
+        kE, cE = rr[sel_E] // nd, cc[sel_E]
+        in_X = cE < n_X
+        col_E = np.where(in_X, cE - kE * nx, nx)
+        if np.any(in_X & ((col_E < 0) | (col_E >= nx))) or np.any(~in_X & (cE - n_X - n_C != self.phase_of[kE])):
+            return None
+        pos_E = kE * nd * (nx + 1) + (rr[sel_E] % nd) * (nx + 1) + col_E
+        # G: continuity rows x collocation unknowns -> (K, nx, nd); no other equation has collocation unknowns
+        sel_G = np.flatnonzero(~c_row & c_col)
+        rG = rr[sel_G] - n_C
+        if np.any(rG >= nx * K) or np.any(rG // nx != (cc[sel_G] - n_X) // nd):
+            return None
+        pos_G = (rG // nx) * nx * nd + (rG % nx) * nd + (cc[sel_G] - n_X) % nd
+        # S = R - sum_k G_k B_k^-1 E_k on the union pattern of R and the (continuity k) x (X_k, theta_j) blocks
+        n_R = self._J_shape[0] - n_C
+        sel_R = np.flatnonzero(~c_row & ~c_col)
+        r_cols = np.where(cc < n_X, cc, cc - n_C)  # column in (X, theta)
+        ks = np.arange(K)
+        blk_rows = (ks[:, None, None] * nx + np.arange(nx)[None, :, None]).repeat(nx + 1, axis=2)
+        blk_cols = np.concatenate([(ks[:, None] * nx + np.arange(nx)[None, :]),
+                                   (n_X + self.phase_of)[:, None]], axis=1)[:, None, :].repeat(nx, axis=1)
+        rows = np.concatenate([rr[sel_R] - n_C, blk_rows.ravel()])
+        cols = np.concatenate([r_cols[sel_R], blk_cols.ravel()])
+        keys, where = np.unique(cols * n_R + rows, return_inverse=True)
+        return {
+            "sel_B": sel_B, "pos_B": pos_B, "sel_E": sel_E, "pos_E": pos_E, "sel_G": sel_G, "pos_G": pos_G,
+            "sel_R": sel_R, "where_R": where[:sel_R.size], "where_blk": where[sel_R.size:], "nnz_S": keys.size,
+            "S_indices": (keys % n_R).astype(np.int32),
+            "S_indptr": np.concatenate([[0], np.cumsum(np.bincount(keys // n_R, minlength=n_R))]).astype(np.int32),
+            "n_R": n_R, "col_X": ks[:, None] * nx + np.arange(nx)[None, :], "col_theta": n_X + self.phase_of,
+        }
+
+    def _condensed_factor(self, data: np.ndarray, rhs: np.ndarray | None = None):
+        """Solve function of the Newton system with Jacobian nonzeros ``data`` by condensing (see
+        ``_condensing_plan``); accepts one or several right-hand sides.  With ``rhs``, returns (solve, the
+        solution for rhs), the collocation blocks factorised once for both."""
+        import scipy.sparse as sps
+
+        plan = self._condensing
+        nx, K, d = self.nx, self.K, self.degree
+        nd, n_X, n_C = nx * d, nx * (K + 1), nx * K * d
+        B = np.zeros(K * nd * nd)
+        B[plan["pos_B"]] = data[plan["sel_B"]]
+        E = np.zeros(K * nd * (nx + 1))
+        E[plan["pos_E"]] = data[plan["sel_E"]]
+        G = np.zeros(K * nx * nd)
+        G[plan["pos_G"]] = data[plan["sel_G"]]
+        B, E, G = B.reshape(K, nd, nd), E.reshape(K, nd, nx + 1), G.reshape(K, nx, nd)
+        rhs_C = None if rhs is None else np.asarray(rhs, dtype=float)[:n_C].reshape(K, nd, 1)
+        try:
+            # one batched LU of the K blocks for W = B^-1 E (and B^-1 rhs_C)
+            BE = np.linalg.solve(B, E if rhs_C is None else np.concatenate([E, rhs_C], axis=2))
+        except np.linalg.LinAlgError as exc:
+            raise RuntimeError(f"singular collocation block: {exc}") from exc
+        W = BE[:, :, : nx + 1]  # (K, nd, nx + 1): -d XC_k / d (X_k, theta_j)
+        S_data = np.bincount(plan["where_R"], weights=data[plan["sel_R"]], minlength=plan["nnz_S"])
+        S_data -= np.bincount(plan["where_blk"], weights=(G @ W).ravel(), minlength=plan["nnz_S"])
+        n_R = plan["n_R"]
+        S = sps.csc_matrix((S_data, plan["S_indices"], plan["S_indptr"]), shape=(n_R, n_R))
+        solve_S = self._factor(S, "S")
+        col_X, col_theta = plan["col_X"], plan["col_theta"]
+
+        def solve(b: np.ndarray, y: np.ndarray | None = None) -> np.ndarray:
+            b = np.asarray(b, dtype=float)
+            m = b.shape[1:] if b.ndim > 1 else ()
+            b2 = b.reshape(b.shape[0], -1)
+            if y is None:
+                b_C = b2[:n_C].reshape(K, nd, -1)
+                y = np.zeros_like(b_C) if not np.any(b_C) else np.linalg.solve(B, b_C)  # (K, nd, m)
+            r = b2[n_C:].copy()
+            r[: nx * K] -= (G @ y).reshape(nx * K, -1)
+            x_R = solve_S(r)
+            z = np.concatenate([x_R[col_X], x_R[col_theta][:, None, :]], axis=1)  # (K, nx + 1, m)
+            x_C = (y - W @ z).reshape(n_C, -1)
+            x = np.concatenate([x_R[:n_X], x_C, x_R[n_X:]])
+            return x.reshape((x.shape[0], *m))
+
+        if rhs is None:
+            return solve
+        return solve, solve(rhs, BE[:, :, nx + 1:])
+
     def _factor_jacobian(self, data: np.ndarray):
         """Solve function of the sparse LU of the Jacobian with nonzeros ``data`` (see ``_factor``); the
         column-permuted pattern of the kept order is built once."""
         import scipy.sparse as sps
         import scipy.sparse.linalg as spla
 
+        if self._condensing is not None:
+            return self._condensed_factor(data)
         if self._J_perm is None:
             if "J" not in self._column_orders:
                 return self._factor(self._csc(data), "J")
@@ -423,9 +532,10 @@ class CollocationProblem:
             if norm <= tol:
                 return w, "Newton_Converged", it, True
             try:
-                solve = self._factor_jacobian(data)
-                dw = solve(-g)
-                self._last_lu = (w.copy(), p.copy(), solve)
+                if self._condensing is not None:
+                    dw = self._condensed_factor(data, -g)[1]
+                else:
+                    dw = self._factor_jacobian(data)(-g)
             except RuntimeError as exc:
                 return w, f"Newton_Singular_Jacobian ({exc})", it, False
             if not np.all(np.isfinite(dw)):
@@ -476,29 +586,27 @@ class CollocationProblem:
         sparse LU of the constraint Jacobian (``jacobian``; IPOPT's for design problems).  Design variables
         are held fixed.
         """
-        monodromy = self._monodromy_from_newton(sol) if not self.free_idx else None
+        monodromy = self._monodromy_condensed(sol) if not self.free_idx else None
         if monodromy is None:
             monodromy = self.monodromy(sol.w, sol.p_nlp)
         return monodromy, np.linalg.eigvals(monodromy)
 
-    def _monodromy_from_newton(self, sol: CollocationSolution) -> np.ndarray | None:
-        """M from the LU of the full Jacobian J that Newton factorised last, if it was factorised within
-        1e-8 of the solution (None otherwise).  With w = (x_0, z) and the periodicity rows X_K - x_0 last,
-        the solution A of J A = [0; I] has (M - I)^-1 as its first nx rows, so M = I + (A[:nx])^-1:
-        no new factorisation."""
-        if self._last_lu is None or sol.p_nlp is None:
+    def _monodromy_condensed(self, sol: CollocationSolution) -> np.ndarray | None:
+        """M from the full Jacobian J at the solution, factorised by condensing (``_condensed_factor``):
+        with w = (x_0, z) and the periodicity rows X_K - x_0 last, the solution A of J A = [0; I] has
+        (M - I)^-1 as its first nx rows, so M = I + (A[:nx])^-1.  None if condensing does not apply or
+        M - I is singular (a multiplier at 1).  A fresh Jacobian, not Newton's last one: the right-hand
+        side has kinks on the section (v = 0), so a Jacobian 1e-9 away may differ by O(1) there."""
+        if self._condensing is None or sol.p_nlp is None:
             return None
-        w_lu, p_lu, solve = self._last_lu
-        if (w_lu.size != sol.w.size or not np.array_equal(p_lu, sol.p_nlp)
-                or np.max(np.abs(w_lu - sol.w)) > 1e-8 * max(1.0, float(np.max(np.abs(sol.w))))):
-            return None
+        _, data = self._evaluate(np.asarray(sol.w, dtype=float), np.asarray(sol.p_nlp, dtype=float))
         nx = self.nx
         rhs = np.zeros((self.n_g, nx))
         rhs[self.n_g - nx:, :] = np.eye(nx)
-        A = solve(rhs)[:nx, :]
         try:
+            A = self._condensed_factor(data)(rhs)[:nx, :]
             return np.eye(nx) + np.linalg.inv(A)
-        except np.linalg.LinAlgError:
+        except (np.linalg.LinAlgError, RuntimeError):
             return None
 
     def monodromy(self, w: np.ndarray, p: np.ndarray) -> np.ndarray:

@@ -56,7 +56,7 @@ class PSSOptions:
     grading: float = 2.0
     warmup_cycles: int = 3
     # the warm-up only makes a guess: a lean simulator (no bookkeeping integrals, looser tolerances)
-    warmup_rtol: float = 1e-6
+    warmup_rtol: float = 1e-5
     warmup_event_tolerance: float = 1e-7  # s
     map_steps: int = 3  # Newton steps on the cycle map (each followed by a collocation attempt)
     map_intervals: int = 40  # collocation intervals of the coarse mesh that linearises the cycle map
@@ -321,7 +321,7 @@ def warmup_simulator(engine: Engine, p: np.ndarray, options: PSSOptions) -> Simu
     bookkeeping integrals and with the looser ``warmup_rtol`` and ``warmup_event_tolerance`` (it makes a
     guess; the collocation solve fixes the accuracy)."""
     return Simulator(engine, p, rtol=options.warmup_rtol, atol=0.1 * options.warmup_rtol,
-                     event_tolerance=options.warmup_event_tolerance, bookkeeping=False)
+                     event_tolerance=options.warmup_event_tolerance, bookkeeping=False, chunk=16)
 
 
 def periodic_steady_state(engine: Engine, p: np.ndarray | None = None, options: PSSOptions | None = None,
