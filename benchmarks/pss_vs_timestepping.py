@@ -15,6 +15,10 @@ For each engine (default: the shipped ``u_engine`` and ``w_engine``), in one run
     If the simulator stops on its own periodicity test before the match, it is continued from its
     final state and modes with a 10x tighter tolerance (the wall time keeps running).
 
+(b') for information, the same time-stepping with the PSS warm-up's lean simulator
+    (``pss.warmup_simulator``: rtol 1e-5, no bookkeeping integrals -- so without the power and
+    efficiency figures a user runs time-stepping for);
+
 (c) a continuation step, as in a sweep or a design study: the heater wall temperature is raised by
     ``--step-kelvin`` (default 2 K); the collocation is warm-started from the previous cycle
     (``pss.resolve``, no new warm-up or NLP build, Floquet included) and time-stepping starts from the
@@ -47,7 +51,7 @@ from _common import TimeLimit, code_version, time_limit  # benchmarks/ is on sys
 from flpee_opt.config import load_model
 from flpee_opt.model import build_engine
 from flpee_opt.periodic import PSSOptions, periodic_steady_state
-from flpee_opt.periodic.pss import resolve
+from flpee_opt.periodic.pss import resolve, warmup_simulator
 from flpee_opt.simulate import Simulator
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -72,9 +76,11 @@ class SteppingRun:
 
 
 def time_stepping(engine, ref: np.ndarray, max_cycles: int, limit_s: float, p: np.ndarray | None = None,
-                  x_start: np.ndarray | None = None, u_start: np.ndarray | None = None) -> SteppingRun:
+                  x_start: np.ndarray | None = None, u_start: np.ndarray | None = None,
+                  lean: bool = False) -> SteppingRun:
     """Honest time-stepping from the initial state (or ``x_start``, ``u_start``) until the section state
-    matches ``ref``."""
+    matches ``ref``; ``lean``: with the PSS warm-up's simulator (``pss.warmup_simulator``) instead of the
+    engine's own."""
     stamps: list[float] = []
     sections: list[tuple[float, np.ndarray]] = []
     t_offset = 0.0
@@ -84,7 +90,8 @@ def time_stepping(engine, ref: np.ndarray, max_cycles: int, limit_s: float, p: n
     t0 = time.perf_counter()
     try:
         with time_limit(limit_s):
-            sim = Simulator(engine, p)
+            sim = warmup_simulator(engine, engine.p_values if p is None else p, PSSOptions()) if lean \
+                else Simulator(engine, p)
             x0, u0 = x_start, u_start
             tol = None
             while True:
@@ -215,7 +222,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"== {engine.config.name} ({path.relative_to(ROOT) if path.is_relative_to(ROOT) else path}); "
               f"engine built in {build_s:.3f} s (not timed below)", flush=True)
 
-        full, fast, steps = [], [], []
+        full, fast, steps, lean_steps = [], [], [], []
         for rep in range(args.repeat):
             r, wall, err = timed_pss(engine, None, args.time_limit)
             full.append((wall, r, err))
@@ -236,13 +243,20 @@ def main(argv: list[str] | None = None) -> int:
                   f"{fmt(s.cycles_to_match, 'd')} cycles ({fmt(s.simulated_time_to_match_s, '.1f')} s simulated); "
                   f"best distance {s.best_distance:.2e}; runs: {' | '.join(s.messages)}"
                   f"{'; ERROR: ' + s.error if s.error else ''}", flush=True)
+            s = time_stepping(engine, ref, args.max_cycles, args.time_limit, lean=True)
+            lean_steps.append(s)
+            print(f"  [{rep + 1}] lean time-stepping {fmt(s.wall_to_match_s, '8.2f')} s  to match after "
+                  f"{fmt(s.cycles_to_match, 'd')} cycles (the PSS warm-up's simulator; best distance "
+                  f"{s.best_distance:.2e}){'; ERROR: ' + s.error if s.error else ''}", flush=True)
 
+        best_lean = min((s for s in lean_steps if s.wall_to_match_s is not None), key=lambda s: s.wall_to_match_s,
+                        default=None)
         best_full = min((x for x in full if x[1] is not None), key=lambda x: x[0], default=None)
         best_fast = min((x for x in fast if x[1] is not None), key=lambda x: x[0], default=None)
         matched = [s for s in steps if s.wall_to_match_s is not None]
         best_step = min(matched, key=lambda s: s.wall_to_match_s, default=None)
         cont = continuation(engine, best_full[1] if best_full else None, args) if best_full else None
-        rows.append((engine.config.name, build_s, best_full, best_fast, best_step, steps, cont))
+        rows.append((engine.config.name, build_s, best_full, best_fast, best_step, steps, cont, best_lean))
 
         if best_full is not None:
             res = best_full[1]
@@ -273,16 +287,18 @@ def main(argv: list[str] | None = None) -> int:
         print(flush=True)
 
     print("Summary (minimum over repetitions, wall seconds)")
-    head = f"{'engine':<10} {'build':>7} {'PSS':>8} {'PSS-noFl':>9} {'stepping':>9} {'cycles':>7} {'sim. time':>10}"
+    head = (f"{'engine':<10} {'build':>7} {'PSS':>8} {'PSS-noFl':>9} {'stepping':>9} {'cycles':>7} {'sim. time':>10} "
+            f"{'lean-step':>10}")
     print(head)
     print("-" * len(head))
-    for name, build_s, bf, bq, bs, _, _ in rows:
+    for name, build_s, bf, bq, bs, _, _, bl in rows:
         print(f"{name:<10} {build_s:7.3f} {fmt(bf[0] if bf else None, '8.2f')} {fmt(bq[0] if bq else None, '9.2f')} "
               f"{fmt(bs.wall_to_match_s if bs else None, '9.2f')} {fmt(bs.cycles_to_match if bs else None, '7d')} "
-              f"{fmt(bs.simulated_time_to_match_s if bs else None, '9.1f', 's')}")
+              f"{fmt(bs.simulated_time_to_match_s if bs else None, '9.1f', 's')} "
+              f"{fmt(bl.wall_to_match_s if bl else None, '10.2f')}")
     print()
     print(f"Ratio time-stepping (to {MATCH_TOLERANCE:g}) / collocation PSS:")
-    for name, _, bf, bq, bs, steps, cont in rows:
+    for name, _, bf, bq, bs, steps, cont, bl in rows:
         if cont is not None:
             wall_c, wall_s, cyc = cont
             ratio = f"{wall_s / wall_c:.1f}x" if wall_c and wall_s else "n/a"
@@ -299,6 +315,10 @@ def main(argv: list[str] | None = None) -> int:
         cycles = (f" (time-stepping: {bs.cycles_to_match} cycles; PSS: {n_warm} warm-up cycles of the lean "
                   f"simulator, {100 * share:.0f} % of its time)")
         print(f"  {name}: {bs.wall_to_match_s / bf[0]:.2f}x vs default PSS{fast}{cycles}")
+        if bl is not None:
+            print(f"  {name}: for information, lean time-stepping (the warm-up's simulator: rtol 1e-5, no bookkeeping "
+                  f"integrals, so no power figures) {bl.wall_to_match_s:.2f} s, {bl.cycles_to_match} cycles: "
+                  f"{bl.wall_to_match_s / bf[0]:.2f}x")
     return 0
 
 
