@@ -29,10 +29,10 @@ warm-up simulated (``warmup_cycles``, with the lean warm-up simulator of ``pss.w
 bookkeeping integrals, rtol 1e-6), with the warm-up's share of the PSS time.
 
 The engine is built once per engine, outside the timings.  Every timing is repeated ``--repeat``
-times (default 2; the machine may be shared) and the minimum is reported.  Each run is guarded by a
+times (default 3; the machine may be shared) and the minimum is reported.  Each run is guarded by a
 wall-time limit (``--time-limit``): a run that exceeds it is reported as such, never hidden.
 
-Run:  python benchmarks/pss_vs_timestepping.py [--engines u_engine w_engine] [--repeat 2]
+Run:  python benchmarks/pss_vs_timestepping.py [--engines u_engine w_engine] [--repeat 3]
 """
 
 from __future__ import annotations
@@ -199,7 +199,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--engines", nargs="+", default=["u_engine", "w_engine"],
                     help="engine files: names in models/ or paths (default: u_engine w_engine)")
-    ap.add_argument("--repeat", type=int, default=2, help="repetitions of every timing; the minimum is kept")
+    ap.add_argument("--repeat", type=int, default=3, help="repetitions of every timing; the minimum is kept")
     ap.add_argument("--max-cycles", type=int, default=5000, help="cycle limit of the time-stepping")
     ap.add_argument("--time-limit", type=float, default=900.0, help="wall-time limit of one run (s)")
     ap.add_argument("--step-kelvin", type=float, default=2.0, help="heater temperature step of the continuation")

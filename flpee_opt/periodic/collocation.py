@@ -29,6 +29,8 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
+import scipy.sparse as sps
+import scipy.sparse.linalg as spla
 
 from ..model import Engine
 from .schedule import CycleSchedule
@@ -251,7 +253,6 @@ class CollocationProblem:
         continuity and periodicity relations) plus the state-dependent blocks -h_i df/dx at every collocation
         point, -f_i dh_i/dtheta, and the phase-end rows (small CasADi function).  ``jacobian`` assembles it;
         tests check it against CasADi's automatic derivative of the same g."""
-        import scipy.sparse as sps
 
         nx, K, d, M = self.nx, self.K, self.degree, self.schedule.n_phases
         n_pts = K * d
@@ -343,7 +344,6 @@ class CollocationProblem:
         return g, data
 
     def _csc(self, data: np.ndarray):
-        import scipy.sparse as sps
 
         return sps.csc_matrix((data, self._J_indices, self._J_indptr), shape=self._J_shape)
 
@@ -413,7 +413,6 @@ class CollocationProblem:
         """Solve function of the Newton system with Jacobian nonzeros ``data`` by condensing (see
         ``_condensing_plan``); accepts one or several right-hand sides.  With ``rhs``, returns (solve, the
         solution for rhs), the collocation blocks factorised once for both."""
-        import scipy.sparse as sps
 
         plan = self._condensing
         nx, K, d = self.nx, self.K, self.degree
@@ -461,8 +460,6 @@ class CollocationProblem:
     def _factor_jacobian(self, data: np.ndarray):
         """Solve function of the sparse LU of the Jacobian with nonzeros ``data`` (see ``_factor``); the
         column-permuted pattern of the kept order is built once."""
-        import scipy.sparse as sps
-        import scipy.sparse.linalg as spla
 
         if self._condensing is not None:
             return self._condensed_factor(data)
@@ -493,7 +490,6 @@ class CollocationProblem:
         """Sparse LU (SuperLU) of ``A``; returns its solve function.  The fill-reducing column order
         (COLAMD) of the first factorisation of each ``key`` is kept and reused: the sparsity pattern is
         fixed by the mesh, and the ordering is about a third of the cost of a factorisation."""
-        import scipy.sparse.linalg as spla
 
         order = self._column_orders.get(key)
         if order is None:
@@ -612,7 +608,6 @@ class CollocationProblem:
     def monodromy(self, w: np.ndarray, p: np.ndarray) -> np.ndarray:
         """dX_K/dx_0 of the discretised flow through the schedule at the trajectory ``w`` (see ``floquet``);
         ``w`` need not be periodic (the linearised Poincare map of a trajectory near the cycle)."""
-        import scipy.sparse as sps
 
         if self.free_idx:
             J = self.solver.get_function("nlp_jac_g")(w, p)[-1]
