@@ -95,8 +95,11 @@ def test_tus12a_fit_recovers_truth_and_writes_the_result_folder(tus12a_runs):
     # the smoothed estimation model is far closer to the exact stick-slip model than the noise
     for ch in result["model_error"]["calib_tus12a_run1"].values():
         assert ch["rms_over_noise"] < 0.25
-    # plots and the overlay exist; the overlay flows into the engine loader (flpee simulate --params)
+    # plots, the run record and the overlay exist; the overlay flows into the engine loader (--params)
     assert (folder / "fit_calib_tus12a_run1.png").stat().st_size > 10_000
+    run = json.loads((folder / "run.json").read_text())
+    assert run["study"] == "tus12a_dry_cd" and run["command"]
+    assert run["flpee_opt_version"] and run["solver"]["iterations"] == result["solver"]["iterations"]
     model = load_model(TUS12A, params_files=[folder / "calibrated.yaml"])
     assert model.columns[0].friction.dry_force == pytest.approx(result["parameters"][DRY]["estimate"], rel=1e-6)
     assert model.valves[0].discharge_coefficient == pytest.approx(result["parameters"][CD]["estimate"], rel=1e-6)

@@ -254,11 +254,14 @@ def write_results(out: Path, study: StudyModel, problem: dict[str, Any], result:
                   summary: dict[str, Any]) -> None:
     import pandas as pd
 
-    from ..results import prepare_dir, write_json
+    from ..results import prepare_dir, run_metadata, write_json
     from .plots import plot_record_fit
 
     out = prepare_dir(out)
-    files = ["calibration.json"]
+    # command, versions and date, as every result folder of the toolkit carries them
+    write_json(out / "run.json", run_metadata(extra={"study": study.name, "engine": str(problem["engine"]),
+                                                    "solver": summary.get("solver")}))
+    files = ["calibration.json", "run.json"]
     overlay = out / "calibrated.yaml"
     if result.identifiable:
         overlay.write_text(overlay_text(study, result, problem["units"]))

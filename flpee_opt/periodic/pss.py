@@ -345,11 +345,12 @@ def periodic_steady_state(engine: Engine, p: np.ndarray | None = None, options: 
     fine: dict[tuple, CollocationProblem] = {}
     coarse: dict[tuple, CollocationProblem] = {}
     first = ""
-    unstable: PSSResult | None = None
+    unstable_cycle: PSSResult | None = None
     for step in range(options.map_steps):
         t0 = time.perf_counter()
+        near = _section_defect(run) <= options.map_tolerance  # near-periodic already: no step needed
         try:
-            if _section_defect(run) <= options.map_tolerance:
+            if near:
                 schedule, x_new, _ = schedule_from_simulation(run)
             else:
                 x_new, schedule = map_newton_step(engine, sim, run, p, options, coarse)
@@ -365,9 +366,11 @@ def periodic_steady_state(engine: Engine, p: np.ndarray | None = None, options: 
                 return result
             # Newton finds unstable cycles too (e.g. one with the tank below the discharge pressure, whose
             # equilibrium is unstable): the engine cannot run on it, so time-stepping decides below
-            unstable = result
+            unstable_cycle = result
             break
         first = result.message
+        if near:
+            break  # simulating on from here would repeat the same cycle: take the robust path
         t0 = time.perf_counter()
         nxt = sim.run(until_periodic=True, max_cycles=1, min_cycles=1, keep_cycles=1, x0=x_new, u0=run.u_final,
                       start_on_section=True, min_stroke=options.min_stroke)
@@ -377,8 +380,8 @@ def periodic_steady_state(engine: Engine, p: np.ndarray | None = None, options: 
                 _section_defect(nxt) > 2.0 * _section_defect(run)):
             break  # the step went wrong: continue from the last good cycle
         run = nxt
-    if unstable is not None:
-        result = unstable
+    if unstable_cycle is not None:
+        result = unstable_cycle
     else:
         # the robust path: RRE-accelerated warm-up, Newton then IPOPT, then time-stepping to decide
         t0 = time.perf_counter()
