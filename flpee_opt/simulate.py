@@ -308,8 +308,9 @@ class Simulator:
         (default: all samples for ``t_end`` runs, the last 5 cycles for ``until_periodic``).
         ``start_on_section``: ``x0`` lies on the Poincare section (the state of an earlier run's section,
         or an extrapolation of such states), so t = 0 is recorded as a section and one cycle takes one
-        period instead of two.  Valve actions pending at that section in the earlier run are not carried
-        over (they are with zero delays).
+        period instead of two.  A valve action pending at that section in the earlier run (triggered before
+        it, due after it) is not carried over: the run starts with none pending.  The shipped engines have
+        none there (their delayed actions are triggered and due between two sections).
         """
         sim = self.engine.config.simulation
         wall0 = time.perf_counter()
