@@ -155,22 +155,23 @@ class CollocationProblem:
         #   X_k C[0, r] + sum_s XC_{k,s} C[s, r] - h_k F_{k,r} = 0,   X_{k+1} - X_k D[0] - sum_s XC_{k,s} D[s] = 0
         F = engine.rhs.map(K * degree)(XC, ca.DM(U), p_used)  # (nx, K*degree)
         R = engine.rates.map(K * degree)(XC, ca.DM(U), p_used)  # (nq, K*degree)
-        eye_K = np.eye(K)
-        A0 = np.kron(eye_K, C[0:1, 1:])  # (K, K*degree)
-        A1 = np.kron(eye_K, C[1:, 1:])  # (K*degree, K*degree)
-        D1 = np.kron(eye_K, D[1:, None])  # (K*degree, K)
+        # block-diagonal constant matrices, sparse from the start (dense (K d)^2 arrays are slow to convert)
+        eye_K = sps.identity(K, format="csr")
+        A0 = sps.kron(eye_K, C[0:1, 1:], format="csr")  # (K, K*degree)
+        A1 = sps.kron(eye_K, C[1:, 1:], format="csr")  # (K*degree, K*degree)
+        D1 = sps.kron(eye_K, D[1:, None], format="csr")  # (K*degree, K)
 
-        def dm(A: np.ndarray) -> ca.DM:  # sparse DM from the nonzeros (a dense DM of (K d)^2 entries is slow)
-            cols, rows = np.nonzero(A.T)  # column-major order, as DM stores its nonzeros
-            return ca.DM(ca.Sparsity.triplet(A.shape[0], A.shape[1], rows.tolist(), cols.tolist()),
-                         A[rows, cols].tolist())
+        def dm(A) -> ca.DM:  # CasADi DM with the sparsity of a scipy matrix
+            A = sps.csc_matrix(A)
+            A.sort_indices()
+            return ca.DM(ca.Sparsity(A.shape[0], A.shape[1], A.indptr.tolist(), A.indices.tolist()), A.data.tolist())
 
-        spread = dm(np.kron(eye_K, np.ones((1, degree))))  # (K, K*degree)
+        spread = dm(sps.kron(eye_K, np.ones((1, degree))))  # (K, K*degree)
         H_points = ca.mtimes(H.T, spread)  # interval length at every collocation point (1, K*degree)
         X_starts = X[:, :K]
         g_coll = ca.vec(ca.mtimes(X_starts, dm(A0)) + ca.mtimes(XC, dm(A1)) - F * ca.repmat(H_points, nx, 1))
         g_cont = ca.vec(X[:, 1:] - D[0] * X_starts - ca.mtimes(XC, dm(D1)))
-        Bq = dm(np.kron(eye_K, B[1:, None]))  # (K*degree, K)
+        Bq = dm(sps.kron(eye_K, B[1:, None]))  # (K*degree, K)
         q_intervals = ca.mtimes(R, Bq) * ca.repmat(H.T, R.size1(), 1)  # (nq, K): integral over each interval
         q_cycle = ca.sum2(q_intervals)
 
@@ -247,8 +248,8 @@ class CollocationProblem:
         return self._ipopt
 
     # --- Newton on the square system -------------------------------------------------------------------
-    def _newton_setup(self, engine: Engine, S: np.ndarray, A0: np.ndarray, A1: np.ndarray,
-                      D1: np.ndarray, D0: float, g_end: list, w, P) -> None:
+    def _newton_setup(self, engine: Engine, S: np.ndarray, A0: sps.csr_matrix, A1: sps.csr_matrix,
+                      D1: sps.csr_matrix, D0: float, g_end: list, w, P) -> None:
         """Pieces of the exact constraint Jacobian dg/dw: a constant sparse part (the linear collocation,
         continuity and periodicity relations) plus the state-dependent blocks -h_i df/dx at every collocation
         point, -f_i dh_i/dtheta, and the phase-end rows (small CasADi function).  ``jacobian`` assembles it;
@@ -278,8 +279,8 @@ class CollocationProblem:
         self._th_rows = (np.arange(n_pts)[:, None] * nx + np.arange(nx)[None, :]).ravel()
         self._th_cols = np.repeat(theta0 + j_of_point, nx)
 
-        def kron_eye(A: np.ndarray) -> sps.csr_matrix:  # vec(X A) = (A^T kron I) vec(X)
-            return sps.kron(sps.csr_matrix(A.T), sps.identity(nx), format="csr")
+        def kron_eye(A: sps.csr_matrix) -> sps.csr_matrix:  # vec(X A) = (A^T kron I) vec(X)
+            return sps.kron(A.T, sps.identity(nx), format="csr")
 
         n_coll, n_cont = nx * n_pts, nx * K
         eye_K = sps.identity(nx * K, format="csr")
@@ -298,7 +299,7 @@ class CollocationProblem:
         end_jac = ca.jacobian(end_expr, w)
         self._end_fn = ca.Function("end", [w, P], [end_expr, end_jac])
         # the residual in numpy from the same constant matrices (``residual`` is the CasADi reference)
-        self._A0_T, self._A1_T, self._D1_T = (sps.csr_matrix(A.T) for A in (A0, A1, D1))
+        self._A0_T, self._A1_T, self._D1_T = (A.T.tocsr() for A in (A0, A1, D1))
         self._D0 = D0
         # the Jacobian's fixed sparsity pattern (CSC): constant part and variable triplets, duplicates summed
         if self.free_idx:
