@@ -706,7 +706,7 @@ class CollocationProblem:
             else:
                 newton_note = f" (after Newton: {status} in {iterations} iterations)"
         if solved is None:
-            args = dict(x0=w0, p=p, lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg)
+            args = {"x0": w0, "p": p, "lbx": self.lbx, "ubx": self.ubx, "lbg": self.lbg, "ubg": self.ubg}
             if lam_g0 is not None:
                 args["lam_g0"] = lam_g0
             sol = self.solver(**args)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from itertools import pairwise
 
 import numpy as np
 
@@ -92,7 +93,7 @@ def pss_sweep(engine: Engine, spec: SweepSpec, options: PSSOptions | None = None
 def transitions(rows: list[dict], path: str) -> list[str]:
     """Where the cycle is lost, found again, or changes stability along the sweep."""
     notes = []
-    for a, b in zip(rows[:-1], rows[1:]):
+    for a, b in pairwise(rows):
         if a["verdict"] == "cycle" and b["verdict"] != "cycle":
             notes.append(f"cycle lost between {path} = {a[path]:.6g} and {b[path]:.6g} ({b['message']})")
         elif a["verdict"] != "cycle" and b["verdict"] == "cycle":
