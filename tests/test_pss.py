@@ -104,7 +104,7 @@ def test_newton_jacobian_and_solution_match_casadi_and_ipopt(engine_cycles):
         assert np.max(np.abs(g - g_ref)) <= 1e-13 * max(np.max(np.abs(g_ref)), 1.0)
         # the condensed Newton step (collocation unknowns eliminated per interval) solves the full system
         # as the sparse LU of the whole Jacobian does
-        step = problem._condensed_factor(data, -g)[1]
+        step = problem._condensed_solve(data, -g)
         ref_step = spla.splu(ref.tocsc()).solve(-g)
         assert np.max(np.abs(step - ref_step)) <= 1e-9 * np.max(np.abs(ref_step))
     # the monodromy from the condensed solve of the full Jacobian (periodicity rows included) equals the

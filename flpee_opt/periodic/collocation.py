@@ -316,10 +316,9 @@ class CollocationProblem:
         self._J_nnz = keys.size
         self._J_where_var = where[const.nnz:]
         self._J_data_const = np.bincount(where[:const.nnz], weights=const.data, minlength=keys.size)
-        self._J_perm: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None  # for the kept order
         self._condensing = self._condensing_plan()
 
-    def _evaluate(self, w: np.ndarray, p: np.ndarray, with_jacobian: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+    def _evaluate(self, w: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Residual g(w, p) and the nonzeros of dg/dw on the fixed pattern (``_J_indices``, ``_J_indptr``),
         from one mapped evaluation of f and df/dx at the collocation points (square problems)."""
         nx, K, d = self.nx, self.K, self.degree
@@ -336,16 +335,13 @@ class CollocationProblem:
         g_end, J_end = self._end_fn(w, p)
         g = np.concatenate([g_coll.ravel(order="F"), g_cont.ravel(order="F"), np.asarray(g_end).ravel(),
                             X[:, K] - X[:, 0]])
-        if not with_jacobian:
-            return g, None
         jf = np.asarray(JF).ravel(order="F")
         vals = np.concatenate([-np.repeat(h_points, jf.size // h_points.size) * jf,
                                -(F * self._h_factor[None, :]).ravel(order="F"), np.asarray(J_end.nonzeros())])
         data = self._J_data_const + np.bincount(self._J_where_var, weights=vals, minlength=self._J_nnz)
         return g, data
 
-    def _csc(self, data: np.ndarray):
-
+    def _csc(self, data: np.ndarray) -> sps.csc_matrix:
         return sps.csc_matrix((data, self._J_indices, self._J_indptr), shape=self._J_shape)
 
     def jacobian(self, w: np.ndarray, p: np.ndarray):
@@ -410,11 +406,10 @@ class CollocationProblem:
             "n_R": n_R, "col_X": ks[:, None] * nx + np.arange(nx)[None, :], "col_theta": n_X + self.phase_of,
         }
 
-    def _condensed_factor(self, data: np.ndarray, rhs: np.ndarray | None = None):
-        """Solve function of the Newton system with Jacobian nonzeros ``data`` by condensing (see
-        ``_condensing_plan``); accepts one or several right-hand sides.  With ``rhs``, returns (solve, the
-        solution for rhs), the collocation blocks factorised once for both."""
-
+    def _condensed_solve(self, data: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+        """Solution of J x = rhs for the Jacobian with nonzeros ``data``, by condensing (see
+        ``_condensing_plan``); ``rhs`` has one or several columns.  One batched LU of the K collocation
+        blocks gives both W = B^-1 E and B^-1 rhs_C."""
         plan = self._condensing
         nx, K, d = self.nx, self.K, self.degree
         nd, n_X, n_C = nx * d, nx * (K + 1), nx * K * d
@@ -425,63 +420,31 @@ class CollocationProblem:
         G = np.zeros(K * nx * nd)
         G[plan["pos_G"]] = data[plan["sel_G"]]
         B, E, G = B.reshape(K, nd, nd), E.reshape(K, nd, nx + 1), G.reshape(K, nx, nd)
-        rhs_C = None if rhs is None else np.asarray(rhs, dtype=float)[:n_C].reshape(K, nd, 1)
+        rhs = np.asarray(rhs, dtype=float)
+        b2 = rhs.reshape(rhs.shape[0], -1)
         try:
-            # one batched LU of the K blocks for W = B^-1 E (and B^-1 rhs_C)
-            BE = np.linalg.solve(B, E if rhs_C is None else np.concatenate([E, rhs_C], axis=2))
+            BE = np.linalg.solve(B, np.concatenate([E, b2[:n_C].reshape(K, nd, -1)], axis=2))
         except np.linalg.LinAlgError as exc:
             raise RuntimeError(f"singular collocation block: {exc}") from exc
-        W = BE[:, :, : nx + 1]  # (K, nd, nx + 1): -d XC_k / d (X_k, theta_j)
+        W, y = BE[:, :, : nx + 1], BE[:, :, nx + 1:]  # -d XC_k / d (X_k, theta_j); B^-1 rhs_C
         S_data = np.bincount(plan["where_R"], weights=data[plan["sel_R"]], minlength=plan["nnz_S"])
         S_data -= np.bincount(plan["where_blk"], weights=(G @ W).ravel(), minlength=plan["nnz_S"])
         n_R = plan["n_R"]
         S = sps.csc_matrix((S_data, plan["S_indices"], plan["S_indptr"]), shape=(n_R, n_R))
-        solve_S = self._factor(S, "S")
-        col_X, col_theta = plan["col_X"], plan["col_theta"]
+        r = b2[n_C:].copy()
+        r[: nx * K] -= (G @ y).reshape(nx * K, -1)
+        x_R = self._factor(S, "S")(r)
+        z = np.concatenate([x_R[plan["col_X"]], x_R[plan["col_theta"]][:, None, :]], axis=1)  # (K, nx + 1, m)
+        x_C = (y - W @ z).reshape(n_C, -1)
+        x = np.concatenate([x_R[:n_X], x_C, x_R[n_X:]])
+        return x.reshape(rhs.shape)
 
-        def solve(b: np.ndarray, y: np.ndarray | None = None) -> np.ndarray:
-            b = np.asarray(b, dtype=float)
-            m = b.shape[1:] if b.ndim > 1 else ()
-            b2 = b.reshape(b.shape[0], -1)
-            if y is None:
-                b_C = b2[:n_C].reshape(K, nd, -1)
-                y = np.zeros_like(b_C) if not np.any(b_C) else np.linalg.solve(B, b_C)  # (K, nd, m)
-            r = b2[n_C:].copy()
-            r[: nx * K] -= (G @ y).reshape(nx * K, -1)
-            x_R = solve_S(r)
-            z = np.concatenate([x_R[col_X], x_R[col_theta][:, None, :]], axis=1)  # (K, nx + 1, m)
-            x_C = (y - W @ z).reshape(n_C, -1)
-            x = np.concatenate([x_R[:n_X], x_C, x_R[n_X:]])
-            return x.reshape((x.shape[0], *m))
-
-        if rhs is None:
-            return solve
-        return solve, solve(rhs, BE[:, :, nx + 1:])
-
-    def _factor_jacobian(self, data: np.ndarray):
-        """Solve function of the sparse LU of the Jacobian with nonzeros ``data`` (see ``_factor``); the
-        column-permuted pattern of the kept order is built once."""
-
+    def _solve_jacobian(self, data: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+        """Solution of J x = rhs for the Jacobian with nonzeros ``data``: by condensing when the pattern
+        allows it, else by the sparse LU of the whole Jacobian (``_factor``)."""
         if self._condensing is not None:
-            return self._condensed_factor(data)
-        if self._J_perm is None:
-            if "J" not in self._column_orders:
-                return self._factor(self._csc(data), "J")
-            order = self._column_orders["J"]
-            starts, ends = self._J_indptr[order], self._J_indptr[order + 1]
-            lengths = ends - starts
-            take = np.repeat(starts - np.concatenate([[0], np.cumsum(lengths)[:-1]]), lengths) + np.arange(lengths.sum())
-            self._J_perm = (order, take, self._J_indices[take], np.concatenate([[0], np.cumsum(lengths)]).astype(np.int32))
-        order, take, indices, indptr = self._J_perm
-        lu = spla.splu(sps.csc_matrix((data[take], indices, indptr), shape=self._J_shape), permc_spec="NATURAL")
-
-        def solve(b: np.ndarray) -> np.ndarray:
-            y = lu.solve(b)
-            x = np.empty_like(y)
-            x[order] = y
-            return x
-
-        return solve
+            return self._condensed_solve(data, rhs)
+        return self._factor(self._csc(data), "J")(rhs)
 
     def residual(self, w: np.ndarray, p: np.ndarray) -> np.ndarray:
         """The constraint vector g(w, p) of the NLP."""
@@ -529,10 +492,7 @@ class CollocationProblem:
             if norm <= tol:
                 return w, "Newton_Converged", it, True
             try:
-                if self._condensing is not None:
-                    dw = self._condensed_factor(data, -g)[1]
-                else:
-                    dw = self._factor_jacobian(data)(-g)
+                dw = self._solve_jacobian(data, -g)
             except RuntimeError as exc:
                 return w, f"Newton_Singular_Jacobian ({exc})", it, False
             if not np.all(np.isfinite(dw)):
@@ -583,25 +543,25 @@ class CollocationProblem:
         sparse LU of the constraint Jacobian (``jacobian``; IPOPT's for design problems).  Design variables
         are held fixed.
         """
-        monodromy = self._monodromy_condensed(sol) if not self.free_idx else None
+        monodromy = self._monodromy_full_jacobian(sol) if not self.free_idx else None
         if monodromy is None:
             monodromy = self.monodromy(sol.w, sol.p_nlp)
         return monodromy, np.linalg.eigvals(monodromy)
 
-    def _monodromy_condensed(self, sol: CollocationSolution) -> np.ndarray | None:
-        """M from the full Jacobian J at the solution, factorised by condensing (``_condensed_factor``):
-        with w = (x_0, z) and the periodicity rows X_K - x_0 last, the solution A of J A = [0; I] has
-        (M - I)^-1 as its first nx rows, so M = I + (A[:nx])^-1.  None if condensing does not apply or
-        M - I is singular (a multiplier at 1).  A fresh Jacobian, not Newton's last one: the right-hand
-        side has kinks on the section (v = 0), so a Jacobian 1e-9 away may differ by O(1) there."""
-        if self._condensing is None or sol.p_nlp is None:
+    def _monodromy_full_jacobian(self, sol: CollocationSolution) -> np.ndarray | None:
+        """M from the full Jacobian J at the solution (``_solve_jacobian``): with w = (x_0, z) and the
+        periodicity rows X_K - x_0 last, the solution A of J A = [0; I] has (M - I)^-1 as its first nx rows,
+        so M = I + (A[:nx])^-1.  None if M - I is singular (a multiplier at 1).  A fresh Jacobian, not
+        Newton's last one: the right-hand side has kinks on the section (v = 0), so a Jacobian 1e-9 away may
+        differ by O(1) there."""
+        if sol.p_nlp is None:
             return None
         _, data = self._evaluate(np.asarray(sol.w, dtype=float), np.asarray(sol.p_nlp, dtype=float))
         nx = self.nx
         rhs = np.zeros((self.n_g, nx))
         rhs[self.n_g - nx:, :] = np.eye(nx)
         try:
-            A = self._condensed_factor(data)(rhs)[:nx, :]
+            A = self._solve_jacobian(data, rhs)[:nx, :]
             return np.eye(nx) + np.linalg.inv(A)
         except (np.linalg.LinAlgError, RuntimeError):
             return None
