@@ -226,9 +226,7 @@ class CollocationProblem:
         ubx = np.inf * np.ones(self.n_w)
         n_xa = nx * (K + 1 + K * degree)
         positive = [i for i, s in enumerate(engine.states) if s.name.endswith(".m") or s.name.endswith(".T")]
-        for block_start in range(0, n_xa, nx):
-            for i in positive:
-                lbx[block_start + i] = 1e-8
+        lbx[:n_xa].reshape(-1, nx)[:, positive] = 1e-8  # every mesh and collocation point
         lbx[n_xa:n_xa + M] = 0.0
         ubx[n_xa:n_xa + M] = 20.0
         for j, (path, (lo, hi)) in enumerate(self.free.items()):

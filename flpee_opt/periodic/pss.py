@@ -4,7 +4,7 @@
 
 1. **Warm-up**: ``warmup_cycles`` (3) cycles of the time-stepping simulator (same model, same events) from
    the start, so that the fast modes decay.  The simulator is a lean one (``warmup_simulator``: no
-   bookkeeping integrals, rtol 1e-6): it only makes a guess.  If the engine dies here the verdict is
+   bookkeeping integrals, rtol 1e-5): it only makes a guess.  If the engine dies here the verdict is
    "no self-sustained cycle", with the evidence (stroke, time) in the message: a resting solution is
    never returned as a cycle.
 2. **Newton step on the cycle map**: the slow modes (the buffer tank's mass and temperature, multipliers
@@ -22,7 +22,8 @@
    direction of each column, no acting level crossing inside a phase); if violated, the schedule is
    re-derived by simulating one cycle from the solution and the solve repeated.
 6. **Stability**: Floquet multipliers of the cycle from the collocation equations (the linearised
-   Poincare map by implicit differentiation, ``CollocationProblem.floquet``, from Newton's last LU).
+   Poincare map by implicit differentiation, ``CollocationProblem.floquet``: one solve with the Jacobian
+   at the solution).
 7. Optionally (``shooting_check``) **shooting** (``shooting.CycleShooting``): Newton on the cycle map with
    exact CVODES sensitivities from the collocation solution (a second method), with its own multipliers.
 """
@@ -226,7 +227,7 @@ def map_newton_step(engine: Engine, sim: Simulator, run: SimulationResult, p: np
     step = np.linalg.solve(np.eye(len(x_a)) - M, x_b - x_a)
     if not np.all(np.isfinite(step)):
         raise RuntimeError("non-finite Newton step on the cycle map")
-    positive = np.array([s.name.endswith(".m") or s.name.endswith(".T") for s in engine.states])
+    positive = np.isfinite(problem.lbx[: len(x_a)])  # the masses and temperatures (bounded below by the NLP)
     alpha = 1.0
     while np.any((x_a + alpha * step)[positive] < 0.2 * x_a[positive]) and alpha > 1e-3:
         alpha *= 0.5
@@ -440,7 +441,7 @@ def _dead(engine: Engine, p: np.ndarray, run: SimulationResult, cycles: int, opt
 def solve_from_run(engine: Engine, p: np.ndarray, sim: Simulator, run: SimulationResult, options: PSSOptions,
                    timings: dict[str, float], cycles: int,
                    problems: dict[tuple, CollocationProblem] | None = None) -> PSSResult:
-    """Steps 2-5 of the module docstring, from a near-periodic simulation ``run``."""
+    """Steps 3-6 of the module docstring, from a near-periodic simulation ``run``."""
     try:
         schedule, xa, _ = schedule_from_simulation(run)
     except ScheduleError as exc:
