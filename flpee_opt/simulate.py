@@ -152,7 +152,6 @@ class Simulator:
         self.atol = sim.atol if atol is None else atol
         nx, nq = engine.x.numel(), len(engine.rate_signals) if bookkeeping else 0
         self.nx, self.nq = nx, nq
-        self.bookkeeping = bookkeeping
         y = ca.SX.sym("y", nx + nq)
         tau = ca.SX.sym("tau")
         xs = y[:nx]
@@ -557,7 +556,7 @@ class Simulator:
         Safeguarded Newton on exact integrations from ``y0``, with dg/dt = grad(g) . f from CasADi,
         started from the root of the cubic Hermite interpolant of g on the step; the bracket is kept,
         so it never fails.  The returned state lies just past the crossing (the root function has its new
-        sign), within ~1e-12 s of it.  Returns (time offset, state, indices of the roots that fired).
+        sign), within ``event_tolerance`` (default 1e-12 s) of it.  Returns (time offset, state, indices of the roots that fired).
         """
         tol = self.event_tolerance * max(1.0, abs(t0))
         g0 = self._roots(y0, u)
