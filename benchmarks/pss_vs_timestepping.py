@@ -75,6 +75,11 @@ class SteppingRun:
     error: str | None = None
 
 
+def fastest_match(runs: list[SteppingRun]) -> SteppingRun | None:
+    """The run that matched the cycle in the least wall time (None if none matched)."""
+    return min((s for s in runs if s.wall_to_match_s is not None), key=lambda s: s.wall_to_match_s, default=None)
+
+
 def time_stepping(engine, ref: np.ndarray, max_cycles: int, limit_s: float, p: np.ndarray | None = None,
                   x_start: np.ndarray | None = None, u_start: np.ndarray | None = None,
                   lean: bool = False) -> SteppingRun:
@@ -182,7 +187,7 @@ def continuation(engine, previous, args) -> tuple[float | None, float | None, in
     runs = [time_stepping(engine, result.collocation.x0, args.max_cycles, args.time_limit, p=p_new,
                           x_start=previous.collocation.x0, u_start=previous.collocation.u[0])
             for _ in range(args.repeat)]
-    best = min((s for s in runs if s.wall_to_match_s is not None), key=lambda s: s.wall_to_match_s, default=None)
+    best = fastest_match(runs)
     print(f"  continuation: time-stepping from the previous cycle {fmt(best.wall_to_match_s if best else None, '.2f')} s,"
           f" {fmt(best.cycles_to_match if best else None, 'd')} cycles to match", flush=True)
     return min(walls), best.wall_to_match_s if best else None, best.cycles_to_match if best else None
@@ -249,12 +254,10 @@ def main(argv: list[str] | None = None) -> int:
                   f"{fmt(s.cycles_to_match, 'd')} cycles (the PSS warm-up's simulator; best distance "
                   f"{s.best_distance:.2e}){'; ERROR: ' + s.error if s.error else ''}", flush=True)
 
-        best_lean = min((s for s in lean_steps if s.wall_to_match_s is not None), key=lambda s: s.wall_to_match_s,
-                        default=None)
+        best_lean = fastest_match(lean_steps)
         best_full = min((x for x in full if x[1] is not None), key=lambda x: x[0], default=None)
         best_fast = min((x for x in fast if x[1] is not None), key=lambda x: x[0], default=None)
-        matched = [s for s in steps if s.wall_to_match_s is not None]
-        best_step = min(matched, key=lambda s: s.wall_to_match_s, default=None)
+        best_step = fastest_match(steps)
         cont = continuation(engine, best_full[1] if best_full else None, args) if best_full else None
         rows.append((engine.config.name, build_s, best_full, best_fast, best_step, steps, cont, best_lean))
 
