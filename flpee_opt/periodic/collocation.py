@@ -15,10 +15,10 @@ parameters (design variables).  Equations, with f the engine's right-hand side i
     X_K = X_0                                              periodicity (all states)
 
 Without design variables the system is square: it is solved by damped Newton with the exact sparse
-Jacobian (assembled from the mapped per-point derivatives df/dx and the constant linear relations,
-factorised by SuperLU), and by IPOPT (zero objective) if Newton fails.  With design variables and an
-objective IPOPT solves the NLP.  The NLP is built once per schedule and mesh and reused for new parameter values
-(continuation) and new guesses.
+Jacobian (assembled from the mapped per-point derivatives df/dx and the constant linear relations; each
+linear system condensed onto the interval-start states and durations, then SuperLU), and by IPOPT (zero
+objective) if Newton fails.  With design variables and an objective IPOPT solves the NLP.  The NLP is
+built once per schedule and mesh and reused for new parameter values (continuation) and new guesses.
 """
 
 from __future__ import annotations
@@ -470,7 +470,7 @@ class CollocationProblem:
 
     def solve_newton(self, p: np.ndarray, w0: np.ndarray, max_iter: int = 15, tol: float = 1e-10,
                      ) -> tuple[np.ndarray, str, int, bool]:
-        """Damped Newton on the square system g(w) = 0 with the assembled sparse Jacobian (SuperLU).
+        """Damped Newton on the square system g(w) = 0 with the assembled sparse Jacobian (``_solve_jacobian``).
 
         A step that would take a mass, a temperature or a phase duration through its bound is bent to halve
         the distance to the bound (projection); the step is halved until |g|_2^2 decreases by the Armijo

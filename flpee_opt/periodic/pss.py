@@ -125,7 +125,7 @@ class PSSResult:
         col = self.collocation
         out["solver"] = {
             "method": "direct collocation, event-aligned multi-phase mesh, " + (
-                "damped Newton with the exact sparse Jacobian (SuperLU)" if col and col.solver == "newton" else "IPOPT"),
+                "damped Newton with the exact sparse Jacobian (condensed per interval, SuperLU)" if col and col.solver == "newton" else "IPOPT"),
             "nlp_solver": col.solver if col else None,
             "status": col.status if col else None,
             "iterations": col.iterations if col else None,
