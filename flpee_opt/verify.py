@@ -1,6 +1,6 @@
 """Verification suite: the unit tests TUS of the seed paper (Table 1) against independent references.
 
-Each case is a small engine file in ``models/tus/`` plus a reference computed *from that case's
+Each case is a small engine file in ``flpee_opt/data/tus/`` (``models/tus/``) plus a reference computed *from that case's
 parameters* (read from the validated configuration, never typed in): a closed form where one exists,
 otherwise a second, separately written method -- a reduced ODE integrated by scipy.  Nothing here
 uses :mod:`flpee_opt.physics` or the CasADi model for the references; the model is only run through
@@ -53,8 +53,9 @@ from .config import EngineModel, ModelError, apply_override, build_model, load_r
 #: standard gravity (m/s^2), the value of the model (ISO 80000-3)
 G_STANDARD = 9.80665
 
-#: folder of the case files
-TUS_DIR = Path(__file__).resolve().parent.parent / "models" / "tus"
+#: folder of the case files: package data (``flpee_opt/data/tus``; ``models/tus`` in the repository links to it),
+#: so that ``flpee verify`` runs from any directory after a normal ``pip install .``
+TUS_DIR = Path(__file__).resolve().parent / "data" / "tus"
 
 #: large-amplitude run of TUS2: turning point at this fraction of the head clearance of branch 1
 LARGE_AMPLITUDE_FRACTION = 0.4
