@@ -101,8 +101,13 @@ class SyntheticSpec:
     add_noise: bool = True  # False: the metadata states the noise (the fit's weights), the samples carry none
 
 
-def generate(spec: SyntheticSpec) -> tuple[np.ndarray, dict[str, np.ndarray], RecordMeta]:
-    """Simulate the truth and return (CSV time column, CSV channel columns in channel units, metadata)."""
+def generate(spec: SyntheticSpec, x0: np.ndarray | None = None,
+             u0: np.ndarray | None = None) -> tuple[np.ndarray, dict[str, np.ndarray], RecordMeta]:
+    """Simulate the truth and return (CSV time column, CSV channel columns in channel units, metadata).
+
+    ``x0``/``u0`` (scaled state and modes of the truth engine, as ``Simulator.run`` takes them) start the
+    truth from a given state instead of the engine's initial one, e.g. a state of its periodic cycle for a
+    record of an engine already running."""
     overrides = dict(spec.set)
     overrides.update(spec.truth)
     config = load_model(spec.engine, overrides)
@@ -121,7 +126,7 @@ def generate(spec: SyntheticSpec) -> tuple[np.ndarray, dict[str, np.ndarray], Re
         t_true = t_nom.copy()
     tol = config.simulation
     sim = Simulator(engine, rtol=min(tol.rtol, TRUTH_RTOL), atol=min(tol.atol, TRUTH_ATOL))
-    result = sim.run(t_end=float(t_true[-1]) + 2 * dt, output_step=min(5e-4, dt / 10))
+    result = sim.run(t_end=float(t_true[-1]) + 2 * dt, output_step=min(5e-4, dt / 10), x0=x0, u0=u0)
     if result.status == "stopped":
         raise RuntimeError(f"synthetic record {spec.name!r}: the simulation stopped: {result.message}")
     # states by linear interpolation, modes of the left sample
