@@ -103,6 +103,8 @@ class ChannelMeta(_Strict):
     calibration: Calibration = Calibration()
     sensor: str = ""
     notes: str = ""
+    range: list[float | str] | None = None  # sensor range [low, high] (channel unit or with units; dashboard)
+    steady: bool | float | str | None = None  # should hold steady: true, or the allowed drift (dashboard)
 
     @field_validator("quantity")
     @classmethod
