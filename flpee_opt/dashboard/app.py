@@ -27,6 +27,7 @@ from .view import (
     channel_roles,
     clean_samples,
     export_block,
+    indicator_source,
     indicators,
     model_anchor,
     model_cycle,
@@ -450,7 +451,7 @@ class BenchPage:
         names = {"frequency_hz": "frequency", "stroke": f"stroke ({position})", "top": "end-stroke top",
                  "bottom": "end-stroke bottom"}
         rows = [[_e(names.get(k, k)), show(k, exp), show(k, mod)] for k in keys]
-        note = "indicators over the last 5 s (whole cycles); dashboard's own indicator function"
+        note = f"indicators over the whole cycles of the last 5 s ({_e(indicator_source())})"
         if self.bench.engine:
             if model is None:
                 note += "<br>model: solving the periodic cycle ..."

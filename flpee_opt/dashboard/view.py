@@ -84,7 +84,7 @@ def export_block(steps: list[dict[str, Any]]) -> str:
 
 
 # --------------------------------------------------------------------------------------------------
-# live indicators (the validation package's indicators are not in this tree yet; this is the dashboard's own)
+# live indicators (flpee_opt.validation's indicator functions when present)
 # --------------------------------------------------------------------------------------------------
 def _crossings(t: np.ndarray, x: np.ndarray, level: float, band: float) -> list[float]:
     """Times of upward crossings of ``level`` with hysteresis ``band`` (linear interpolation)."""
@@ -102,8 +102,72 @@ def _crossings(t: np.ndarray, x: np.ndarray, level: float, band: float) -> list[
 def indicators(t: np.ndarray, values: dict[str, np.ndarray], position: str | None, pressures: list[str],
                noise: dict[str, float] | None = None, window: float = 5.0) -> dict[str, float]:
     """Frequency, stroke and end-stroke positions of the ``position`` channel and min/mean/max of each pressure
-    channel over the last ``window`` seconds (whole cycles when the position channel shows at least two).
-    SI; keys ``frequency_hz``, ``stroke``, ``top``, ``bottom``, ``<p>.min|mean|max``."""
+    channel over the whole cycles of the last ``window`` seconds.  SI; keys ``frequency_hz``, ``stroke``,
+    ``top``, ``bottom``, ``<p>.min|mean|max``.
+
+    The indicator functions of :mod:`flpee_opt.validation.indicators` are used when that package is present
+    (cycles from its rising mid-level crossings, parabola-vertex extrema, cycle time averages); otherwise
+    :func:`_own_indicators`, a plain version (crossings of the mean, largest/smallest samples)."""
+    try:
+        from ..validation import indicators as vi
+    except ImportError:
+        return _own_indicators(t, values, position, pressures, noise, window)
+    out: dict[str, float] = {}
+    if len(t) < 3:
+        return out
+    sel = t >= t[-1] - window
+    bounds = np.zeros(0)
+    if position is not None and position in values:
+        x, ts = values[position][sel], t[sel]
+        ok = np.isfinite(x)
+        x, ts = x[ok], ts[ok]
+        if len(x) > 5:
+            mid, half = vi.mid_level(x)
+            hyst = max(3.0 * (noise or {}).get(position, 0.0), 0.1 * half)
+            bounds = vi.rising_crossings(ts, x, hyst, mid) if half > 0 else np.zeros(0)
+            if len(bounds) >= 2:
+                try:
+                    pos = vi.position_indicators(ts, x, bounds)
+                    out["frequency_hz"] = pos["frequency"].value
+                    for k in ("top", "bottom", "stroke"):
+                        out[k] = pos[k].value
+                except vi.IndicatorError:
+                    pass
+    for p in pressures:
+        v = values.get(p)
+        if v is None:
+            continue
+        v, tp = v[sel], t[sel]
+        ok = np.isfinite(v)
+        v, tp = v[ok], tp[ok]
+        if not len(v):
+            continue
+        got = False
+        if len(bounds) >= 2:
+            try:
+                sig = vi.signal_indicators(tp, v, bounds)
+                for k in ("min", "mean", "max"):
+                    out[f"{p}.{k}"] = sig[k].value
+                got = True
+            except vi.IndicatorError:
+                pass
+        if not got:  # no cycles: the window's own statistics
+            out[f"{p}.min"], out[f"{p}.mean"], out[f"{p}.max"] = float(v.min()), float(v.mean()), float(v.max())
+    return out
+
+
+def indicator_source() -> str:
+    """Which indicator functions :func:`indicators` uses."""
+    try:
+        from ..validation import indicators as _  # noqa: F401
+    except ImportError:
+        return "the dashboard's own indicator function (flpee_opt.validation is not installed)"
+    return "flpee_opt.validation.indicators"
+
+
+def _own_indicators(t: np.ndarray, values: dict[str, np.ndarray], position: str | None, pressures: list[str],
+                    noise: dict[str, float] | None = None, window: float = 5.0) -> dict[str, float]:
+    """The fallback of :func:`indicators` (no validation package)."""
     out: dict[str, float] = {}
     if len(t) < 3:
         return out
