@@ -1,30 +1,165 @@
-"""Command-line interface: ``flpee check``, ``flpee simulate``, ``flpee verify``."""
+"""Command-line interface: ``flpee check``, ``simulate``, ``pss``, ``verify``, ``calibrate``.
+
+Every command checks its options at the boundary (:mod:`flpee_opt.cli_errors`): a bad option, path or input
+file ends with exit code 2 and an error that names it, the value and what is allowed; a failed run with exit
+code 1, the solver's status and a hint; no Python traceback reaches the user for any input
+(``flpee --debug ...`` or ``FLPEE_DEBUG=1`` shows it).  Result folders are written crash-safely
+(:class:`flpee_opt.results.ResultFolder`).
+
+Commands of other modules register themselves with one small block at the end of this file, e.g.::
+
+    from .validation.cli import register as _register_validate
+    _register_validate(app)            # def register(app: typer.Typer) -> None: app.command("validate")(...)
+
+The group class below gives such commands the same error handling without further code; they check their
+options with :class:`flpee_opt.cli_errors.Options` and load engines with :func:`load_engine`.
+"""
 
 from __future__ import annotations
 
+import os
 import sys
+import traceback
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import numpy as np
 import typer
 from rich.console import Console
 from rich.table import Table
+from typer.core import TyperGroup
 
 from . import __version__
-from .config import ModelError, load_model
-from .model import build_engine
-from .simulate import SimulationError, Simulator
+from .cli_errors import InputError, Options, SolverFailure, input_errors, os_error_message
 
-app = typer.Typer(add_completion=False, no_args_is_help=True,
+try:  # typer >= 0.22 carries its own copy of click
+    from typer._click import exceptions as _cx
+    from typer.exceptions import Abort as _Abort
+    from typer.exceptions import Exit as _Exit
+except ImportError:  # pragma: no cover - older typer on the click package
+    from click import exceptions as _cx
+    from click.exceptions import Abort as _Abort
+    from click.exceptions import Exit as _Exit
+
+
+def _is_debug() -> bool:
+    return os.environ.get("FLPEE_DEBUG", "").strip().lower() not in ("", "0", "false", "no")
+
+
+def echo_error(label: str, message: str) -> None:
+    """``label: message`` on stderr, without wrapping (one problem per line, as the message has them)."""
+    typer.echo(f"{typer.style(label + ':', fg='red')} {message}", err=True)
+
+
+def _usage_error_message(exc: _cx.UsageError) -> str:
+    """A click usage error (wrong type, unknown option, missing argument) in the format of the other errors."""
+    ctx = exc.ctx
+    command = " ".join(ctx.command_path.split()) if ctx is not None else "flpee"
+    name, message = "", exc.format_message().rstrip(".")
+    if isinstance(exc, _cx.MissingParameter) and exc.param is not None:
+        kind = "argument" if exc.param.param_type_name == "argument" else "option"
+        name = _param_name(exc.param)
+        message = f"missing {kind}"
+    elif isinstance(exc, _cx.BadParameter) and exc.param is not None:
+        name = _param_name(exc.param)
+        message = exc.message.rstrip(".")
+    elif isinstance(exc, _cx.NoSuchOption):
+        name, message = exc.option_name, "unknown option"
+        if exc.possibilities:
+            message += f" (did you mean {', '.join(sorted(exc.possibilities))}?)"
+    lines = [f"invalid options of {command}:", f"  - {name}: {message}" if name else f"  - {message}"]
+    lines.append(f"  (see '{command} --help')")
+    return "\n".join(lines)
+
+
+def _param_name(param: Any) -> str:
+    """``--degree`` for an option, ``MODEL`` for an argument."""
+    opts = getattr(param, "opts", None) or []
+    if getattr(param, "param_type_name", "") == "option" and opts:
+        return max(opts, key=len)
+    return str(getattr(param, "name", "") or "").upper()
+
+
+class FlpeeGroup(TyperGroup):
+    """The ``flpee`` command group: the error handling of every command (its own and registered ones).
+
+    * click's usage errors (wrong type, unknown option, missing argument) -> the common format, exit code 2;
+    * :class:`InputError` and the package's input errors (engine, unit, record, study) -> exit code 2;
+    * unreadable files (missing, a folder, no permission, binary) -> exit code 2;
+    * :class:`SolverFailure` -> exit code 1 (status and hint); Ctrl-C -> exit code 130;
+    * anything else -> 'internal error', exit code 1, the traceback only with ``--debug``.
+    """
+
+    def main(self, args: Any = None, prog_name: str | None = None, complete_var: str | None = None,
+             standalone_mode: bool = True, **extra: Any) -> Any:
+        args = list(sys.argv[1:] if args is None else args)
+        if "--debug" in args[: args.index("--") if "--" in args else len(args)]:
+            args.remove("--debug")
+            os.environ["FLPEE_DEBUG"] = "1"
+        try:
+            code = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        except _cx.UsageError as exc:
+            echo_error("error", _usage_error_message(exc))
+            code = 2
+        except _cx.ClickException as exc:
+            exc.show()
+            code = exc.exit_code
+        except _Abort:
+            echo_error("aborted", "no results written")
+            code = 1
+        if not standalone_mode:
+            return code
+        sys.exit(code if isinstance(code, int) else 0)
+
+    def invoke(self, ctx: Any) -> Any:
+        try:
+            return super().invoke(ctx)
+        except (_cx.ClickException, _Exit, _Abort):
+            raise
+        except KeyboardInterrupt:
+            echo_error("interrupted", "no new results written (an earlier result in the folder is kept)")
+            raise _Exit(130) from None
+        except Exception as exc:  # noqa: BLE001 - the one place where every error becomes a message and a code
+            raise _Exit(_report(exc)) from None
+
+
+def _report(exc: BaseException) -> int:
+    """Print ``exc`` as a user-facing error and return the exit code."""
+    if _is_debug():
+        traceback.print_exception(exc)
+    if isinstance(exc, input_errors()):
+        echo_error("error", str(exc))
+        return 2
+    if isinstance(exc, (OSError, UnicodeDecodeError)) and not isinstance(exc, (BrokenPipeError, MemoryError)):
+        echo_error("error", f"cannot read or write a file: {os_error_message(exc)}")
+        return 2
+    if isinstance(exc, SolverFailure):
+        echo_error("failed", str(exc))
+        return 1
+    from .simulate import SimulationError
+
+    if isinstance(exc, SimulationError):
+        echo_error("simulation failed", f"{exc}\n  hint: try a smaller --output-step, or check the engine with "
+                   "'flpee check'; rerun with --debug for the details")
+        return 1
+    echo_error("internal error", f"{type(exc).__name__}: {exc}\n  this is a bug or an input the checks missed: "
+               "please report it with the command line; rerun with --debug for the traceback")
+    return 1
+
+
+app = typer.Typer(cls=FlpeeGroup, add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="flpee_opt: model, verify, calibrate and optimise Free Liquid Piston Ericsson Engines.")
 console = Console()
-err_console = Console(stderr=True)
+err_console = Console(stderr=True, soft_wrap=True)
 
 SetOption = Annotated[list[str] | None, typer.Option("--set", help="Override PATH=VALUE, e.g. "
                                                         "--set columns.main.friction.dry_force='1 N'")]
 ParamsOption = Annotated[list[Path] | None, typer.Option("--params", help="YAML overlay of parameter values "
                                                             "(e.g. calibrated.yaml)")]
+
+
+def _note(text: str) -> None:
+    typer.echo(typer.style(text, fg="yellow"), err=True)
 
 
 def _version(value: bool) -> None:
@@ -34,23 +169,41 @@ def _version(value: bool) -> None:
 
 
 @app.callback()
-def main(version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True)] = False) -> None:
+def main(version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True)] = False,
+         debug: Annotated[bool, typer.Option("--debug", help="Show the Python traceback of an error "
+                                                               "(also FLPEE_DEBUG=1)")] = False) -> None:
     """flpee_opt command line."""
+    if debug:
+        os.environ["FLPEE_DEBUG"] = "1"
 
 
-def _load(model: Path, sets: list[str] | None, params: list[Path] | None):
-    try:
-        config = load_model(model, sets or [], params or [])
-    except ModelError as exc:
-        err_console.print(f"[red]error:[/red] {exc}", markup=True, highlight=False)
-        raise typer.Exit(2) from None
+def check_model_inputs(opts: Options, model: Path | None, params: list[Path] | None) -> None:
+    """The engine file and ``--params`` overlays must be readable text files (checked before YAML parsing)."""
+    opts.input_file("MODEL", model, "an engine file (YAML)")
+    for overlay in params or []:
+        opts.input_file("--params", overlay, "a parameter overlay (YAML)")
+
+
+def load_engine(model: Path, sets: list[str] | None = None, params: list[Path] | None = None):
+    """Load, validate and build an engine; errors are :class:`InputError`/``ModelError`` (exit code 2)."""
+    from .config import load_model
+    from .model import build_engine
+
+    opts = Options("the engine file")
+    check_model_inputs(opts, model, params)
+    if opts.problems:
+        raise InputError(opts.problems, "invalid input files")
+    config = load_model(model, sets or [], params or [])
     return config, build_engine(config)
+
+
+_load = load_engine
 
 
 @app.command()
 def check(model: Path, set_: SetOption = None, params: ParamsOption = None) -> None:
     """Validate MODEL and print every resolved parameter with its SI unit."""
-    config, engine = _load(model, set_, params)
+    config, engine = load_engine(model, set_, params)
     table = Table(title=f"{config.name}: {len(engine.parameters)} parameters (SI)")
     table.add_column("parameter")
     table.add_column("value", justify="right")
@@ -78,64 +231,80 @@ def simulate(
     quiet: Annotated[bool, typer.Option("--quiet", "-q")] = False,
 ) -> None:
     """Simulate MODEL for --t-end seconds or --until-periodic; write timeseries, summary and plots."""
-    from .plots import plot_convergence, plot_pv_loops, plot_timeseries
-    from .results import prepare_dir, write_common, write_json
+    from .results import ResultFolder, write_common
+    from .simulate import Simulator
     from .summary import cycle_summary
 
-    config, engine = _load(model, set_, params)
-    if t_end is not None and until_periodic:
-        err_console.print("[red]error:[/red] give either --t-end or --until-periodic, not both")
-        raise typer.Exit(2)
-    out_dir = prepare_dir(out or Path("results") / config.name)
+    opts = Options("flpee simulate")
+    check_model_inputs(opts, model, params)
+    opts.number("--t-end", t_end, gt=0)
+    opts.number("--output-step", output_step, gt=0)
+    opts.number("--tolerance", tolerance, gt=0, lt=1)
+    opts.integer("--max-cycles", max_cycles, ge=2)
+    opts.output_dir("--out", out)
+    opts.conflict(t_end is not None and until_periodic, "--t-end", "--until-periodic")
+    opts.requires(tolerance is not None and not until_periodic, "--tolerance", "--until-periodic")
+    opts.requires(max_cycles is not None and not until_periodic, "--max-cycles", "--until-periodic")
+    opts.done()
+    config, engine = load_engine(model, set_, params)
+    horizon = t_end if t_end is not None else None if until_periodic else config.simulation.t_end
+    if output_step is not None and horizon is not None and output_step > horizon:
+        raise InputError([("--output-step", f"must not exceed the simulated time {horizon:g} s", output_step)],
+                         "invalid options of flpee simulate")
+    folder = ResultFolder(out or Path("results") / config.name, echo=_note)
     sim = Simulator(engine)
 
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     columns = [TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"),
                TimeElapsedColumn()]
-    with Progress(*columns, console=err_console, disable=quiet, transient=True) as bar:
-        total = max_cycles or config.simulation.max_cycles
-        task = bar.add_task("cycles" if until_periodic else "simulating", total=total if until_periodic else None,
-                            info="")
+    with folder:
+        with Progress(*columns, console=err_console, disable=quiet, transient=True) as bar:
+            total = max_cycles or config.simulation.max_cycles
+            task = bar.add_task("cycles" if until_periodic else "simulating",
+                                total=total if until_periodic else None, info="")
 
-        def progress(n: int, t: float, estimate: float) -> None:
-            bar.update(task, completed=n, info=f"t = {t:.2f} s, distance {estimate:.1e}")
+            def progress(n: int, t: float, estimate: float) -> None:
+                bar.update(task, completed=n, info=f"t = {t:.2f} s, distance {estimate:.1e}")
 
-        try:
             result = sim.run(t_end=t_end, until_periodic=until_periodic, output_step=output_step,
                              tolerance=tolerance, max_cycles=max_cycles, progress=progress)
-        except SimulationError as exc:
-            err_console.print(f"[red]simulation failed:[/red] {exc}")
-            raise typer.Exit(1) from None
 
-    summary = cycle_summary(result)
-    summary["solver"] = {"integrator": "cvodes (BDF, exact Jacobian)", "rtol": sim.rtol, "atol": sim.atol,
-                         "output_step_s": output_step or config.simulation.output_step,
-                         "steps": result.n_steps, "integrator_calls": sim.n_calls,
-                         "periodic_tolerance": tolerance or config.simulation.periodic_tolerance,
-                         "status": result.status, "message": result.message}
-    write_common(out_dir, engine, result.p, {"mode": "until_periodic" if until_periodic else "t_end"})
-    write_json(out_dir / "summary.json", summary)
-    frame = result.frame()
-    frame.to_csv(out_dir / "timeseries.csv", index=False, float_format="%.9g")
-    _write_cycles(result, out_dir / "cycles.csv")
-    if plots and len(result.t):
-        y = result.output_array()
-        plot_timeseries(engine, result.t, y, out_dir / "timeseries.png", title=f"{config.name}: {result.message}")
-        if len(result.sections) >= 2:
-            t_a, t_b = result.sections[-2][0], result.sections[-1][0]
-            sel = (result.t >= t_a - 1e-12) & (result.t <= t_b + 1e-12)
-            works = {k: v.get("indicated_work_j") for k, v in summary["chambers"].items() if "indicated_work_j" in v}
-            plot_pv_loops(engine, y[sel], out_dir / "pv_loops.png", works)
-        if result.convergence:
-            plot_convergence(result.convergence, out_dir / "convergence.png",
-                             tolerance or config.simulation.periodic_tolerance)
+        summary = cycle_summary(result)
+        summary["solver"] = {"integrator": "cvodes (BDF, exact Jacobian)", "rtol": sim.rtol, "atol": sim.atol,
+                             "output_step_s": output_step or config.simulation.output_step,
+                             "steps": result.n_steps, "integrator_calls": sim.n_calls,
+                             "periodic_tolerance": tolerance or config.simulation.periodic_tolerance,
+                             "status": result.status, "message": result.message}
+        out_dir = folder.path
+        write_common(out_dir, engine, result.p, {"mode": "until_periodic" if until_periodic else "t_end"})
+        frame = result.frame()
+        frame.to_csv(out_dir / "timeseries.csv", index=False, float_format="%.9g")
+        _write_cycles(result, out_dir / "cycles.csv")
+        if plots and len(result.t):
+            from .plots import plot_convergence, plot_pv_loops, plot_timeseries
+
+            y = result.output_array()
+            plot_timeseries(engine, result.t, y, out_dir / "timeseries.png",
+                            title=f"{config.name}: {result.message}")
+            if len(result.sections) >= 2:
+                t_a, t_b = result.sections[-2][0], result.sections[-1][0]
+                sel = (result.t >= t_a - 1e-12) & (result.t <= t_b + 1e-12)
+                works = {k: v.get("indicated_work_j") for k, v in summary["chambers"].items()
+                         if "indicated_work_j" in v}
+                plot_pv_loops(engine, y[sel], out_dir / "pv_loops.png", works)
+            if result.convergence:
+                plot_convergence(result.convergence, out_dir / "convergence.png",
+                                 tolerance or config.simulation.periodic_tolerance)
+        out_dir = folder.commit(summary)
     _print_summary(summary, out_dir)
     if result.status == "stopped":
-        err_console.print(f"[red]run stopped:[/red] {result.message}")
+        echo_error("run stopped", f"{result.message}\n  hint: the engine left its physical range; check the "
+                   "initial state and the valve settings with 'flpee check'")
         raise typer.Exit(1)
     if until_periodic and not result.converged:
-        err_console.print(f"[yellow]warning:[/yellow] {result.message}")
+        echo_error("not periodic", f"{result.message} (status: {result.status})\n  hint: raise --max-cycles or "
+                   "--tolerance, or look at convergence.png")
         raise typer.Exit(1)
 
 
@@ -186,6 +355,10 @@ def _print_summary(summary: dict, out_dir: Path) -> None:
     console.print(f"results in {out_dir}/")
 
 
+SCHEMES = ("radau", "legendre")
+MAX_DEGREE = 9  # CasADi's collocation points exist for degrees 1 to 9
+
+
 @app.command()
 def pss(
     model: Path,
@@ -195,7 +368,7 @@ def pss(
     sweep: Annotated[str | None, typer.Option(help="Continuation PATH=START:STOP:N, e.g. "
                                                  "chambers.heater.wall.temperature='200 degC:300 degC:6'")] = None,
     intervals: Annotated[int, typer.Option(help="Collocation intervals per cycle")] = 120,
-    degree: Annotated[int, typer.Option(help="Collocation degree")] = 3,
+    degree: Annotated[int, typer.Option(help="Collocation degree (1 to 9)")] = 3,
     scheme: Annotated[str, typer.Option(help="radau or legendre")] = "radau",
     floquet: Annotated[bool, typer.Option(help="Floquet multipliers (stability) from the collocation equations")] = True,
     shooting_check: Annotated[bool, typer.Option(help="Cross-check by Newton shooting on the exact flow "
@@ -205,67 +378,144 @@ def pss(
 ) -> None:
     """Periodic steady state of MODEL by direct collocation (free period, periodicity, stability)."""
     from .periodic.pss import PSSOptions, periodic_steady_state
-    from .results import prepare_dir, write_common, write_json
+    from .results import ResultFolder, write_common
 
-    if scheme not in ("radau", "legendre"):
-        err_console.print(f"[red]error:[/red] --scheme {scheme!r}: allowed values are 'radau' and 'legendre'")
-        raise typer.Exit(2)
-    config, engine = _load(model, set_, params)
-    out_dir = prepare_dir(out or Path("results") / f"{config.name}_pss")
+    opts = Options("flpee pss")
+    check_model_inputs(opts, model, params)
+    scheme = opts.choice("--scheme", scheme, SCHEMES)
+    opts.integer("--intervals", intervals, ge=1, le=100000)
+    opts.integer("--degree", degree, ge=1, le=MAX_DEGREE, why="degrees of CasADi's collocation points")
+    opts.output_dir("--out", out)
+    if sweep is not None:
+        sweep_syntax(opts, sweep)
+    opts.done()
+    config, engine = load_engine(model, set_, params)
+    spec = parse_sweep(engine, sweep) if sweep is not None else None
+    folder = ResultFolder(out or Path("results") / f"{config.name}_pss", echo=_note)
     options = PSSOptions(n_intervals=intervals, degree=degree, scheme=scheme, floquet=floquet,
                          shooting_check=shooting_check, verbose=verbose)
-    if sweep:
-        _pss_sweep(engine, sweep, options, out_dir, plots)
+    if spec is not None:
+        _pss_sweep(engine, spec, sweep, options, folder, plots)
         return
-    with console.status("solving for the periodic cycle ..."):
-        result = periodic_steady_state(engine, options=options)
-    summary = result.summary()
-    write_common(out_dir, engine, result.p, {"mode": "pss"})
-    write_json(out_dir / "summary.json", summary)
-    if result.cycle is not None:
-        result.cycle.frame().to_csv(out_dir / "cycle.csv", index=False, float_format="%.9g")
-        if plots:
-            from .plots import plot_pv_loops, plot_timeseries
+    with folder:
+        with console.status("solving for the periodic cycle ..."):
+            result = periodic_steady_state(engine, options=options)
+        summary = result.summary()
+        write_common(folder.path, engine, result.p, {"mode": "pss"})
+        if result.cycle is not None:
+            result.cycle.frame().to_csv(folder.path / "cycle.csv", index=False, float_format="%.9g")
+            if plots:
+                from .plots import plot_pv_loops, plot_timeseries
 
-            y = result.cycle.output_array()
-            plot_timeseries(engine, result.cycle.t, y, out_dir / "cycle.png", title=f"{config.name}: periodic cycle")
-            works = {k: v.get("indicated_work_j") for k, v in summary["chambers"].items() if "indicated_work_j" in v}
-            plot_pv_loops(engine, y, out_dir / "pv_loops.png", works)
+                y = result.cycle.output_array()
+                plot_timeseries(engine, result.cycle.t, y, folder.path / "cycle.png",
+                                title=f"{config.name}: periodic cycle")
+                works = {k: v.get("indicated_work_j") for k, v in summary["chambers"].items()
+                         if "indicated_work_j" in v}
+                plot_pv_loops(engine, y, folder.path / "pv_loops.png", works)
+        out_dir = folder.commit(summary)
+    if result.cycle is not None:
         _print_summary(summary, out_dir)
         stab = summary.get("stability")
         if stab and stab.get("spectral_radius") is not None:
             console.print(f"Floquet: largest |multiplier| {stab['spectral_radius']:.4f} -> "
                           f"{'stable' if stab['stable'] else '[red]UNSTABLE[/red]'}")
+    else:
+        console.print(f"results in {out_dir}/")
     if not result.converged:
-        err_console.print(f"[red]{result.verdict}:[/red] {result.message}")
+        status = (summary.get("solver") or {}).get("status")
+        echo_error(result.verdict, f"{result.message}" + (f" (status: {status})" if status else "")
+                   + "\n  hint: simulate the engine ('flpee simulate --until-periodic') to see whether it runs; "
+                   "more --intervals or a longer warm-up help a cycle the solver misses")
         raise typer.Exit(1)
 
 
-def _pss_sweep(engine, text: str, options, out_dir: Path, plots: bool) -> None:
+def sweep_syntax(opts: Options, text: str) -> None:
+    """The form ``PATH=START:STOP:N`` of ``--sweep`` (before the engine is loaded)."""
+    example = "e.g. chambers.heater.wall.temperature='200 degC:300 degC:6'"
+    if "=" not in text or not text.split("=", 1)[0].strip():
+        opts.problem("--sweep", f"expected PATH=START:STOP:N, {example}", text)
+        return
+    parts = text.split("=", 1)[1].split(":")
+    if len(parts) != 3 or not all(part.strip() for part in parts):
+        opts.problem("--sweep", f"expected PATH=START:STOP:N with three parts after '=', {example}", text)
+        return
+    count = parts[2].strip()
+    try:
+        n = int(count)
+    except ValueError:
+        opts.problem("--sweep", f"N must be a whole number of points, {example}", count)
+        return
+    opts.integer("--sweep", n, ge=2, le=1000, why="N, the number of points")
+
+
+def parse_sweep(engine, text: str):
+    """``--sweep PATH=START:STOP:N`` against the engine: a known parameter, START and STOP in its unit, finite
+    and within its bounds, START != STOP.  Returns a :class:`~flpee_opt.periodic.sweep.SweepSpec`."""
+    from .periodic.sweep import SweepSpec
+    from .units import SI_UNITS, UnitError, to_si
+
+    path, rest = (part.strip() for part in text.split("=", 1))
+    start, stop, count = (part.strip() for part in rest.split(":"))
+    try:
+        info = engine.parameters[engine.param_index(path)]
+    except KeyError:
+        raise InputError([("--sweep", "unknown parameter (see 'flpee check MODEL' for the list)", path)],
+                         "invalid options of flpee pss") from None
+    unit = SI_UNITS[info.dimension] or "no unit"
+    opts = Options("flpee pss")
+    values = []
+    for which, item in (("START", start), ("STOP", stop)):
+        try:
+            value = to_si(item, info.dimension)
+        except UnitError as exc:
+            opts.problem(f"--sweep {which}", f"{exc} ({path} is a {info.dimension}, unit {unit!r})", item)
+            continue
+        opts.number(f"--sweep {which}", value, **_bounds(info.lower, info.upper),
+                    why=f"{path} in SI ({unit}); the engine file's bounds")
+        values.append(value)
+    if len(values) == 2 and values[0] == values[1]:
+        opts.problem("--sweep", "START and STOP are equal: nothing to sweep", text)
+    opts.done()
+    return SweepSpec(path, np.linspace(values[0], values[1], int(count)))
+
+
+def _bounds(lower: float, upper: float) -> dict[str, float]:
+    """Bounds of a parameter as keyword arguments of :meth:`Options.number` (the parameter table does not say
+    which bounds are strict; an excluded end point is left to the solver's checks)."""
+    out = {}
+    if np.isfinite(lower):
+        out["ge"] = lower
+    if np.isfinite(upper):
+        out["le"] = upper
+    return out
+
+
+def _pss_sweep(engine, spec, text: str, options, folder, plots: bool) -> None:
     import pandas as pd
 
-    from .periodic.sweep import SweepSpec, pss_sweep, transitions
+    from .periodic.sweep import pss_sweep, transitions
     from .results import write_common, write_json
-
-    try:
-        spec = SweepSpec.parse(engine, text)
-    except ValueError as exc:
-        err_console.print(f"[red]error:[/red] {exc}")
-        raise typer.Exit(2) from None
 
     def progress(k, value, result):
         console.print(f"  {spec.path} = {value:.6g}: {result.verdict}, {result.message}")
 
-    rows, _ = pss_sweep(engine, spec, options, progress=progress)
-    frame = pd.DataFrame(rows)
-    frame.to_csv(out_dir / "sweep.csv", index=False, float_format="%.9g")
-    notes = transitions(rows, spec.path)
-    write_common(out_dir, engine, engine.p_values, {"mode": "pss_sweep", "sweep": text})
-    write_json(out_dir / "sweep.json", {"path": spec.path, "rows": rows, "transitions": notes})
-    if plots:
-        from .plots import plot_sweep
+    with folder:
+        rows, _ = pss_sweep(engine, spec, options, progress=progress)
+        frame = pd.DataFrame(rows)
+        frame.to_csv(folder.path / "sweep.csv", index=False, float_format="%.9g")
+        notes = transitions(rows, spec.path)
+        write_common(folder.path, engine, engine.p_values, {"mode": "pss_sweep", "sweep": text})
+        write_json(folder.path / "sweep.json", {"path": spec.path, "rows": rows, "transitions": notes})
+        if plots:
+            from .plots import plot_sweep
 
-        plot_sweep(frame, spec.path, out_dir / "sweep.png")
+            plot_sweep(frame, spec.path, folder.path / "sweep.png")
+        verdicts = [row.get("verdict") for row in rows]
+        summary = {"model": engine.config.name, "mode": "pss_sweep", "sweep": text, "path": spec.path,
+                   "values": spec.values, "points": len(rows),
+                   "verdicts": {v: verdicts.count(v) for v in dict.fromkeys(verdicts)}, "transitions": notes}
+        out_dir = folder.commit(summary)
     for note in notes:
         console.print(f"[yellow]{note}[/yellow]")
     console.print(f"results in {out_dir}/")
@@ -278,12 +528,24 @@ def calibrate(
     verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Show IPOPT's iterations")] = False,
 ) -> None:
     """Least-squares fit of model parameters (friction, losses, ...) to experimental records (STUDY.yaml)."""
+    from .results import ResultFolder
+
+    opts = Options("flpee calibrate")
+    opts.input_file("STUDY", study, "a study file (YAML)")
+    opts.output_dir("--out", out)
+    opts.done()
     try:
         from .calibration import calibrate_command
     except ImportError as exc:  # pragma: no cover - only while the calibration package is incomplete
-        err_console.print(f"[red]error:[/red] calibration is not available in this build ({exc})")
+        echo_error("error", f"calibration is not available in this build ({exc})")
         raise typer.Exit(2) from None
-    raise typer.Exit(calibrate_command(str(study), str(out), verbose=verbose))
+    folder = ResultFolder(out, echo=_note)
+    with folder:
+        # the study writes into the staging folder (results.prepare_dir), calibration.json last
+        code = calibrate_command(str(study), str(out), verbose=verbose)
+        if code != 2 and any(folder.path.iterdir()):
+            folder.commit()
+    raise typer.Exit(code)
 
 
 @app.command()
@@ -295,9 +557,31 @@ def verify(
     """Run the verification suite (the paper's unit tests TUS) against independent references."""
     from . import verify as verification
 
-    code = verification.run_suite(case or None, str(json_path) if json_path else None,
-                                  str(plots) if plots else None, echo=typer.echo)
+    opts = Options("flpee verify")
+    known = verification.list_cases()
+    names = [opts.choice("--case", name, known) for name in case or []]
+    opts.output_file("--json", json_path)
+    opts.output_dir("--plots", plots)
+    opts.done()
+    tmp = None
+    if json_path is not None:  # written to a temporary name and moved into place
+        tmp = json_path.with_name(f".{json_path.name}.tmp-{os.getpid()}")
+    try:
+        code = verification.run_suite(names or None, str(tmp) if tmp else None,
+                                      str(plots) if plots else None, echo=typer.echo)
+        if tmp is not None and tmp.exists():
+            os.replace(tmp, json_path)
+    finally:
+        if tmp is not None:
+            tmp.unlink(missing_ok=True)
+    if code:
+        echo_error("verification failed", "some quantities are outside their tolerance (table above)")
     raise typer.Exit(code)
+
+
+# --------------------------------------------------------------------------------------------------
+# commands of other modules register here (one small block each)
+# --------------------------------------------------------------------------------------------------
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -46,9 +46,12 @@ def _parser(dimension: str):
     def parse(value: Any) -> Any:
         if isinstance(value, (int, float, str)):  # bools included: to_si rejects them (YAML yes/true)
             try:
-                return to_si(value, dimension)
+                si = to_si(value, dimension)
             except UnitError as exc:
                 raise ValueError(str(exc)) from None
+            if not math.isfinite(si):
+                raise ValueError("must be a finite number")
+            return si
         return value
 
     return parse
