@@ -419,7 +419,7 @@ class BenchPage:
             else:
                 src["view"].data = {"t": [], "y": []}
             mine = [f for f in flags if f.channel == name or f.channel == live.time_column]
-            src["flags"].data = {"t0": [f.t for f in mine], "t1": [max(f.t_end, f.t + 1e-3) for f in mine]}
+            src["flags"].data = {"t0": [f.t for f in mine], "t1": [max(f.t_end, f.t + 0.02) for f in mine]}
             self.figs[name].yaxis.axis_label = "normalised" if normalise else sc.meta.unit
         self._draw_model(run)
 

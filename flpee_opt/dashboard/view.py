@@ -5,7 +5,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -54,6 +54,13 @@ def view_record(live: LiveRecord, steps: list[dict[str, Any]]) -> tuple[Record |
                  mask={k: np.ones(len(t), dtype=bool) for k in values}, noise=noise)
     if any(not np.all(np.isfinite(v)) for v in values.values()):
         rec = rec.drop_nan()
+        # the masked samples are bridged by linear interpolation (in this copy) so that filters can run; they
+        # stay masked, and are drawn as gaps
+        bridged = {}
+        for k, v in rec.values.items():
+            ok = np.isfinite(v)
+            bridged[k] = v if ok.all() or ok.sum() < 2 else np.where(ok, v, np.interp(rec.t, rec.t[ok], v[ok]))
+        rec = replace(rec, values=bridged)
     errors: list[str] = []
     study_steps = [s for s in steps if next(iter(s)) not in VIEW_ONLY]
     for step in study_steps:  # one at a time, so that one bad step does not hide the others
