@@ -239,7 +239,7 @@ class BenchPage:
         self.apply = Button(name="apply", label="apply to the view", button_type="primary", width=150)
         self.clear = Button(name="clear", label="raw view", width=150)
         self.steps_div = Div(name="steps", width=320)
-        self.export = PreText(name="export", text=export_block([]), width=320)
+        self.export = PreText(name="export", text=export_block([]), width=320, styles={"overflow-x": "auto"})
         self.download = Button(label="download preprocess.yaml", width=200)
         self.download.js_on_click(CustomJS(args={"pre": self.export}, code="""
             const blob = new Blob([pre.text], {type: 'text/yaml'});
@@ -343,9 +343,10 @@ class BenchPage:
             fig.line("t", "y", source=src["model"], color="black", line_dash="dashed", line_width=1.4,
                      legend_label="model cycle")
             fig.add_tools(HoverTool(tooltips=[("t", "@t{0.000} s"), (ch.unit, "@y")], mode="vline"))
-            fig.legend.location = "top_right"
-            fig.legend.label_text_font_size = "9px"
-            fig.legend.background_fill_alpha = 0.5
+            legend = fig.legend[0]
+            legend.orientation, legend.label_text_font_size = "horizontal", "9px"
+            legend.padding, legend.margin, legend.spacing = 2, 0, 12
+            fig.add_layout(legend, "above")
             self.figs[name], self.sources[name] = fig, src
             children.append(fig)
         self.plots.children = children

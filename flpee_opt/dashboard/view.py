@@ -83,10 +83,10 @@ def normalised(x: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
 def export_block(steps: list[dict[str, Any]]) -> str:
     """The steps as the ``preprocess`` block of a calibration (or validation) study's record entry."""
     study = [s for s in steps if next(iter(s)) not in VIEW_ONLY]
-    text = "# preprocess block of a study's record entry (flpee_opt.calibration.study)\n"
+    text = "# a study record's preprocess block\n"
     text += yaml.safe_dump({"preprocess": study}, sort_keys=False, default_flow_style=None)
     if len(study) < len(steps):
-        text += "# normalise is applied to the view only (not a calibration step)\n"
+        text += "# (normalise: view only, not a study step)\n"
     return text
 
 
