@@ -1,0 +1,111 @@
+record: validate_u
+engine: ../../models/u_engine.yaml
+set: {}
+date: '2026-12-15'
+acquisition_rate: 500 Hz
+time_column: time_s
+notes: 'SYNTHETIC: small U-engine running (paper Fig. 7c)'
+operator: ''
+channels:
+  lidar:
+    quantity: length
+    unit: mm
+    measures:
+      branch: hot
+    noise: 0.3
+    calibration:
+      gain: 1.0
+      offset: 0.0
+      reference: ''
+    sensor: lidar on a float (hot branch)
+    notes: ''
+  p_compression:
+    quantity: pressure
+    unit: kPa
+    measures:
+      chamber: compression
+      quantity: pressure
+      reference: gauge
+    noise: 0.1
+    calibration:
+      gain: 1.0
+      offset: 0.0
+      reference: ''
+    sensor: piezoresistive gauge transducer
+    notes: ''
+  p_expansion:
+    quantity: pressure
+    unit: kPa
+    measures:
+      chamber: expansion
+      quantity: pressure
+    noise: 0.1
+    calibration:
+      gain: 1.0
+      offset: 0.0
+      reference: ''
+    sensor: piezoresistive absolute transducer
+    notes: ''
+  p_tank:
+    quantity: pressure
+    unit: kPa
+    measures:
+      chamber: tank
+      quantity: pressure
+      reference: gauge
+    noise: 0.05
+    calibration:
+      gain: 1.0
+      offset: 0.0
+      reference: ''
+    sensor: piezoresistive gauge transducer
+    notes: ''
+  power:
+    quantity: power
+    unit: W
+    measures:
+      output: pneumatic_power
+    noise: 1.0
+    calibration:
+      gain: 1.0
+      offset: 0.0
+      reference: ''
+    sensor: flow meter x isentropic work of the discharged air
+    notes: ''
+synthetic:
+  truth:
+    columns.main.friction.dry_force: 0.55 N
+    columns.main.friction.viscous_coefficient: 0.22 N*s/m
+    chambers.heater.wall.conductance: 19 W/K
+  truth_si:
+    columns.main.friction.dry_force: 0.55
+    columns.main.friction.viscous_coefficient: 0.22
+    chambers.heater.wall.conductance: 19.0
+  channels:
+    lidar:
+      offset: 1.5
+      float_sink_s2: 5.0e-05
+      noise: 0.3
+    p_compression:
+      offset: 0.0
+      float_sink_s2: 0.0
+      noise: 0.1
+    p_expansion:
+      offset: 0.0
+      float_sink_s2: 0.0
+      noise: 0.1
+    p_tank:
+      offset: 0.1
+      float_sink_s2: 0.0
+      noise: 0.05
+    power:
+      offset: 0.0
+      float_sink_s2: 0.0
+      noise: 1.0
+  seed: 103
+  jitter_s: 0.0002
+  noise_added: true
+  timestamps: actual
+  t_end_s: 5.0
+  simulation: reached t_end = 5.00386 s
+  start: periodic cycle of the truth, 0.3 periods after its section
