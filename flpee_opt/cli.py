@@ -42,8 +42,11 @@ except ImportError:  # pragma: no cover - older typer on the click package
     from click.exceptions import Exit as _Exit
 
 
+_debug = {"on": False}  # set per call of the app by --debug
+
+
 def _is_debug() -> bool:
-    return os.environ.get("FLPEE_DEBUG", "").strip().lower() not in ("", "0", "false", "no")
+    return _debug["on"] or os.environ.get("FLPEE_DEBUG", "").strip().lower() not in ("", "0", "false", "no")
 
 
 def echo_error(label: str, message: str) -> None:
@@ -51,10 +54,21 @@ def echo_error(label: str, message: str) -> None:
     typer.echo(f"{typer.style(label + ':', fg='red')} {message}", err=True)
 
 
-def _usage_error_message(exc: _cx.UsageError) -> str:
+def _given_value(args: list[str], param: Any) -> str | None:
+    """The text given on the command line for an option (``--opt VALUE`` or ``--opt=VALUE``), if any."""
+    for opt in getattr(param, "opts", None) or []:
+        for i, arg in enumerate(args):
+            if arg == opt and i + 1 < len(args):
+                return args[i + 1]
+            if arg.startswith(opt + "="):
+                return arg[len(opt) + 1:]
+    return None
+
+
+def _usage_error_message(exc: _cx.UsageError, args: list[str] | None = None) -> str:
     """A click usage error (wrong type, unknown option, missing argument) in the format of the other errors."""
     ctx = exc.ctx
-    command = " ".join(ctx.command_path.split()) if ctx is not None else "flpee"
+    command = " ".join(["flpee", *ctx.command_path.split()[1:]]) if ctx is not None else "flpee"
     name, message = "", exc.format_message().rstrip(".")
     if isinstance(exc, _cx.MissingParameter) and exc.param is not None:
         kind = "argument" if exc.param.param_type_name == "argument" else "option"
@@ -63,6 +77,9 @@ def _usage_error_message(exc: _cx.UsageError) -> str:
     elif isinstance(exc, _cx.BadParameter) and exc.param is not None:
         name = _param_name(exc.param)
         message = exc.message.rstrip(".")
+        given = _given_value(args or [], exc.param)
+        if given is not None and repr(given) not in message:
+            message += f" (got {given!r})"
     elif isinstance(exc, _cx.NoSuchOption):
         name, message = exc.option_name, "unknown option"
         if exc.possibilities:
@@ -93,13 +110,14 @@ class FlpeeGroup(TyperGroup):
     def main(self, args: Any = None, prog_name: str | None = None, complete_var: str | None = None,
              standalone_mode: bool = True, **extra: Any) -> Any:
         args = list(sys.argv[1:] if args is None else args)
-        if "--debug" in args[: args.index("--") if "--" in args else len(args)]:
+        _debug["on"] = "--debug" in args[: args.index("--") if "--" in args else len(args)]
+        if _debug["on"]:  # accepted anywhere on the line, not only before the command
             args.remove("--debug")
-            os.environ["FLPEE_DEBUG"] = "1"
         try:
             code = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
         except _cx.UsageError as exc:
-            echo_error("error", _usage_error_message(exc))
+            if type(exc).__name__ != "NoArgsIsHelpError":  # the help is already shown for a bare 'flpee'
+                echo_error("error", _usage_error_message(exc, args))
             code = 2
         except _cx.ClickException as exc:
             exc.show()
@@ -174,7 +192,7 @@ def main(version: Annotated[bool, typer.Option("--version", callback=_version, i
                                                                "(also FLPEE_DEBUG=1)")] = False) -> None:
     """flpee_opt command line."""
     if debug:
-        os.environ["FLPEE_DEBUG"] = "1"
+        _debug["on"] = True
 
 
 def check_model_inputs(opts: Options, model: Path | None, params: list[Path] | None) -> None:
@@ -582,6 +600,9 @@ def verify(
 # --------------------------------------------------------------------------------------------------
 # commands of other modules register here (one small block each)
 # --------------------------------------------------------------------------------------------------
+from .dashboard.cli import register as _register_dashboard  # noqa: E402
+
+_register_dashboard(app)  # flpee dashboard [RECORDS_DIR] [--port P] [--engine MODEL] [--replay RECORD]
 
 
 if __name__ == "__main__":  # pragma: no cover

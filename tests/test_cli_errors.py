@@ -1,0 +1,457 @@
+"""Bad input on the command line: every command and option class gives exit code 2, an error that names the
+offending option or field and the value, in the format of engine-file errors, and never a Python traceback.
+
+Each case is one in-process call of the ``flpee`` app (typer's CliRunner).  Extend the battery whenever a
+command or an option is added (see ``COMMANDS`` at the end: a command without a case here fails the test).
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+from pathlib import Path
+
+import pytest
+import yaml
+from typer.testing import CliRunner
+
+from flpee_opt.cli import app
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = Path(__file__).parent / "data"
+TUS2 = ROOT / "models" / "tus" / "tus2_gas_spring.yaml"  # closed U-tube, gas springs: the smallest engine
+U_ENGINE = ROOT / "models" / "u_engine.yaml"
+RIG_TUS1 = ROOT / "models" / "rigs" / "tus1_open_u.yaml"
+
+runner = CliRunner()
+
+
+def flpee(*args, code: int = 2) -> str:
+    """Run ``flpee ARGS``; check the exit code and that no traceback is shown; return stdout + stderr."""
+    result = runner.invoke(app, [str(a) for a in args])
+    text = result.output + (result.stderr if result.stderr and result.stderr not in result.output else "")
+    assert result.exit_code == code, f"flpee {' '.join(map(str, args))}: exit {result.exit_code}, not {code}\n{text}"
+    assert "Traceback" not in text, text
+    assert result.exception is None or isinstance(result.exception, SystemExit), repr(result.exception)
+    return text
+
+
+def names(text: str, *fragments: str) -> None:
+    for fragment in fragments:
+        assert fragment in text, f"{fragment!r} missing from the error message:\n{text}"
+
+
+def error_lines(text: str) -> list[str]:
+    """The lines of the error (from 'error:' on), without the '(see ... --help)' pointer."""
+    lines = text.strip().splitlines()
+    start = next(i for i, line in enumerate(lines) if "error:" in line)
+    return [line for line in lines[start:] if not line.strip().startswith("(see ")]
+
+
+# --------------------------------------------------------------------------------------------------
+# the cases of the issue: one- or two-line errors
+# --------------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("command", ["simulate", "pss"])
+def test_out_is_an_existing_file(tmp_path, command):
+    target = tmp_path / "results.txt"
+    target.write_text("notes\n")
+    text = flpee(command, TUS2, "--out", target)
+    names(text, "--out", "is an existing file, expected a folder", "results.txt")
+    assert len(error_lines(text)) == 2
+    assert target.read_text() == "notes\n"  # untouched
+
+
+def test_verify_unknown_case_lists_the_known_ones():
+    text = flpee("verify", "--case", "TUS99")
+    names(text, "--case", "'TUS99'", "allowed:", "TUS1a", "WTUBE")
+    assert len(error_lines(text)) == 2
+
+
+@pytest.mark.parametrize("degree", ["99", "0", "-1", "10"])
+def test_pss_degree_out_of_range(tmp_path, degree):
+    text = flpee("pss", U_ENGINE, "--degree", degree, "--out", tmp_path / "r")
+    names(text, "--degree", "must be between 1 and 9", f"(got {degree})")
+    assert len(error_lines(text)) == 2
+    assert not (tmp_path / "r").exists()
+
+
+# --------------------------------------------------------------------------------------------------
+# input files: missing, a folder, unreadable, binary, not YAML, not a mapping, empty
+# --------------------------------------------------------------------------------------------------
+def _bad_file(tmp_path: Path, kind: str) -> tuple[Path, str]:
+    path = tmp_path / f"bad_{kind}.yaml"
+    if kind == "missing":
+        return path, "no such file"
+    if kind == "missing_folder":
+        return tmp_path / "nowhere" / "x.yaml", "does not exist either"
+    if kind == "folder":
+        path.mkdir()
+        return path, "is a folder"
+    if kind == "binary":
+        path.write_bytes(b"\x7fELF\x02\x01\x01\x00\x00\x00" + bytes(range(256)))
+        return path, "binary"
+    if kind == "latin1":
+        path.write_bytes(b"name: caf\xe9 \xe9\xe9\xe9\xe9\xe9\xe9\nambient: {}\n")
+        return path, "not UTF-8"
+    if kind == "not_yaml":
+        path.write_text("name: [unclosed\n  - x: {\n")
+        return path, "not valid YAML"
+    if kind == "list":
+        path.write_text("- a\n- b\n")
+        return path, "must be a mapping"
+    if kind == "empty":
+        path.write_text("")
+        return path, "must be a mapping"
+    raise AssertionError(kind)
+
+
+FILE_KINDS = ["missing", "missing_folder", "folder", "binary", "latin1", "not_yaml", "list", "empty"]
+
+
+@pytest.mark.parametrize("kind", FILE_KINDS)
+@pytest.mark.parametrize("command", ["check", "simulate", "pss"])
+def test_bad_engine_file(tmp_path, command, kind):
+    path, why = _bad_file(tmp_path, kind)
+    extra = ["--out", tmp_path / "out"] if command != "check" else []
+    text = flpee(command, path, *extra)
+    names(text, why, path.name)
+    if kind in ("missing", "folder", "binary", "latin1"):
+        names(text, "MODEL:")
+    assert not (tmp_path / "out").exists()
+
+
+def test_unreadable_engine_file(tmp_path, monkeypatch):
+    """Permission denied (faked: the tests may run as root, who reads everything)."""
+    from flpee_opt import cli_errors
+
+    real = cli_errors.os.access
+    monkeypatch.setattr(cli_errors.os, "access", lambda p, mode: False if str(p) == str(TUS2) else real(p, mode))
+    names(flpee("check", TUS2), "MODEL:", "not readable", TUS2.name)
+
+
+@pytest.mark.parametrize("kind", ["missing", "folder", "binary", "not_yaml", "list"])
+def test_bad_params_overlay(tmp_path, kind):
+    path, why = _bad_file(tmp_path, kind)
+    text = flpee("check", TUS2, "--params", path)
+    names(text, why, path.name)
+    if kind in ("missing", "folder", "binary"):
+        names(text, "--params:")
+
+
+def test_params_overlay_with_an_unknown_path(tmp_path):
+    overlay = tmp_path / "overlay.yaml"
+    overlay.write_text("parameters:\n  columns.u.friction.dry_forse: 1 N\n")
+    names(flpee("check", TUS2, "--params", overlay), "columns.u.friction.dry_forse", "unknown key")
+
+
+# --------------------------------------------------------------------------------------------------
+# --set: syntax, unknown names, wrong units, wrong types, NaN and infinity
+# --------------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("item, fragments", [
+    ("columns.u.friction.dry_force", ["--set", "expected PATH=VALUE"]),
+    ("=1 N", ["--set", "empty path"]),
+    ("columns.nope.friction.dry_force=1 N", ["no entry named 'nope'", "names: ['u']"]),
+    ("columns.u.friction.dry_forse=1 N", ["columns.u.friction.dry_forse", "unknown key"]),
+    ("columns.u.friction.dry_force=1 kg", ["columns.u.friction.dry_force", "is not a force", "'1 kg'"]),
+    ("columns.u.friction.dry_force=-1 N", ["columns.u.friction.dry_force", "greater than or equal to 0"]),
+    ("columns.u.friction.dry_force=lots", ["columns.u.friction.dry_force", "cannot read 'lots'"]),
+    ("columns.u.friction.dry_force=[1, 2]", ["columns.u.friction.dry_force"]),
+    ("columns.u.friction.dry_force=true", ["columns.u.friction.dry_force", "boolean"]),
+    ("columns.u.initial.velocity=.nan", ["columns.u.initial.velocity", "must be a finite number", "nan"]),
+    ("columns.u.branches.left.diameter=.inf", ["columns.u.branches.left.diameter", "must be a finite number"]),
+    ("columns.u.branches.left.diameter=1e999 mm", ["columns.u.branches.left.diameter", "must be a finite number"]),
+    ("gas=unobtainium", ["gas", "unknown gas 'unobtainium'"]),
+    ("simulation.max_cycles=many", ["simulation.max_cycles", "integer"]),
+])
+def test_bad_set_override(item, fragments):
+    text = flpee("check", TUS2, "--set", item)
+    names(text, *fragments)
+
+
+def test_engine_file_errors_keep_their_format(tmp_path):
+    raw = yaml.safe_load(TUS2.read_text())
+    raw["columns"][0]["branches"][0]["diameter"] = "40 kg"
+    raw["chambers"][0]["wall"] = {"temperature": "hot"}
+    path = tmp_path / "broken.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    text = flpee("simulate", path, "--t-end", "0.01", "--out", tmp_path / "out")
+    names(text, f"invalid engine definition {path}", "columns.u.branches.left.diameter: '40 kg' is not a length",
+          "chambers.head_left.wall.temperature")
+    assert not (tmp_path / "out").exists()
+
+
+# --------------------------------------------------------------------------------------------------
+# simulate: numbers (type, range, NaN, infinity), contradictions, paths
+# --------------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("args, fragments", [
+    (["--t-end", "abc"], ["--t-end", "(got 'abc')"]),
+    (["--t-end", "nan"], ["--t-end", "must be a finite number", "(got nan)"]),
+    (["--t-end", "inf"], ["--t-end", "must be a finite number", "(got inf)"]),
+    (["--t-end", "-inf"], ["--t-end", "must be a finite number"]),
+    (["--t-end", "0"], ["--t-end", "must be > 0", "(got 0.0)"]),
+    (["--t-end", "-1"], ["--t-end", "must be > 0", "(got -1.0)"]),
+    (["--output-step", "0"], ["--output-step", "must be > 0"]),
+    (["--output-step", "nan"], ["--output-step", "finite"]),
+    (["--t-end", "0.1", "--output-step", "1"], ["--output-step", "must not exceed the simulated time 0.1 s"]),
+    (["--until-periodic", "--tolerance", "2"], ["--tolerance", "must be > 0 and < 1", "(got 2.0)"]),
+    (["--until-periodic", "--tolerance", "-1e-5"], ["--tolerance", "must be > 0"]),
+    (["--until-periodic", "--max-cycles", "1"], ["--max-cycles", "must be >= 2", "(got 1)"]),
+    (["--until-periodic", "--max-cycles", "2.5"], ["--max-cycles"]),
+    (["--t-end", "1", "--until-periodic"], ["--t-end and --until-periodic", "give one of them, not both"]),
+    (["--tolerance", "1e-5"], ["--tolerance", "only applies with --until-periodic"]),
+    (["--max-cycles", "10"], ["--max-cycles", "only applies with --until-periodic"]),
+    (["--t-end", "0.1", "--frobnicate"], ["--frobnicate", "unknown option"]),
+    (["--t-end"], ["--t-end"]),
+])
+def test_simulate_bad_options(tmp_path, args, fragments):
+    text = flpee("simulate", TUS2, *args, "--out", tmp_path / "out")
+    names(text, "invalid options of flpee simulate", *fragments)
+    assert not (tmp_path / "out").exists()
+
+
+def test_all_problems_are_reported_at_once(tmp_path):
+    text = flpee("simulate", TUS2, "--t-end", "nan", "--output-step", "-1", "--max-cycles", "5",
+                 "--out", tmp_path / "out")
+    names(text, "--t-end: must be a finite number", "--output-step: must be > 0", "--max-cycles: only applies")
+    assert len(error_lines(text)) == 4
+
+
+def test_missing_model_argument():
+    names(flpee("simulate"), "MODEL", "missing argument", "flpee simulate --help")
+
+
+def test_unknown_command():
+    names(flpee("simulat"), "simulat")
+
+
+# --------------------------------------------------------------------------------------------------
+# result folders: a file where a folder is expected, under a file, a foreign folder; and the reverse
+# --------------------------------------------------------------------------------------------------
+def test_out_under_a_file(tmp_path):
+    (tmp_path / "a_file").write_text("x")
+    text = flpee("simulate", TUS2, "--t-end", "0.01", "--out", tmp_path / "a_file" / "sub")
+    names(text, "--out", "is a file, so no folder can be created under it")
+
+
+def test_out_folder_with_foreign_files_is_not_replaced(tmp_path):
+    folder = tmp_path / "mine"
+    folder.mkdir()
+    (folder / "notes.txt").write_text("my notes")
+    (folder / "engine.yaml").write_text("name: x")
+    text = flpee("simulate", TUS2, "--t-end", "0.01", "--out", folder)
+    names(text, "--out", "not an earlier flpee result", "notes.txt", "give a new or empty folder")
+    assert sorted(p.name for p in folder.iterdir()) == ["engine.yaml", "notes.txt"]
+
+
+def test_out_is_the_current_folder(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "summary.json").write_text("{}")
+    names(flpee("simulate", TUS2, "--t-end", "0.01", "--out", "."), "--out", "current folder")
+    assert (tmp_path / "summary.json").exists()
+
+
+def test_verify_json_path_is_a_folder(tmp_path):
+    names(flpee("verify", "--case", "TUS1a", "--json", tmp_path), "--json", "is a folder, expected a file name")
+
+
+def test_verify_json_under_a_file(tmp_path):
+    (tmp_path / "f").write_text("x")
+    names(flpee("verify", "--case", "TUS1a", "--json", tmp_path / "f" / "v.json"), "--json", "is a file")
+
+
+def test_verify_plots_is_a_file(tmp_path):
+    (tmp_path / "plots").write_text("x")
+    names(flpee("verify", "--case", "TUS1a", "--plots", tmp_path / "plots"), "--plots", "is an existing file")
+
+
+def test_verify_several_unknown_cases_and_a_known_one():
+    text = flpee("verify", "--case", "tus1a", "--case", "TUS0", "--case", "")
+    names(text, "(got 'TUS0')", "(got '')")
+    assert "'tus1a'" not in text  # case-insensitive names are fine
+
+
+# --------------------------------------------------------------------------------------------------
+# pss: ranges, allowed values, sweep syntax and sweep values against the engine
+# --------------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("args, fragments", [
+    (["--intervals", "0"], ["--intervals", "must be between 1 and 100000", "(got 0)"]),
+    (["--intervals", "-5"], ["--intervals", "(got -5)"]),
+    (["--intervals", "ten"], ["--intervals", "(got 'ten')"]),
+    (["--degree", "abc"], ["--degree", "(got 'abc')"]),
+    (["--degree=2.5"], ["--degree", "(got '2.5')"]),
+    (["--scheme", "gauss"], ["--scheme", "allowed: radau, legendre", "(got 'gauss')"]),
+    (["--scheme", ""], ["--scheme", "(got '')"]),
+    (["--sweep", "nonsense"], ["--sweep", "expected PATH=START:STOP:N", "(got 'nonsense')"]),
+    (["--sweep", "=1:2:3"], ["--sweep", "expected PATH=START:STOP:N"]),
+    (["--sweep", "a.b=1:2"], ["--sweep", "three parts"]),
+    (["--sweep", "a.b=1:2:3:4"], ["--sweep", "three parts"]),
+    (["--sweep", "a.b=1::3"], ["--sweep", "three parts"]),
+    (["--sweep", "a.b=1:2:three"], ["--sweep", "N must be a whole number", "(got 'three')"]),
+    (["--sweep", "a.b=1:2:1"], ["--sweep", "must be between 2 and 1000", "(got 1)"]),
+    (["--sweep", "a.b=1:2:nan"], ["--sweep", "N must be a whole number"]),
+])
+def test_pss_bad_options(tmp_path, args, fragments):
+    text = flpee("pss", U_ENGINE, *args, "--out", tmp_path / "out")
+    names(text, "invalid options of flpee pss", *fragments)
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("sweep, fragments", [
+    ("columns.main.friction.dry_forse=0 N:1 N:3", ["--sweep", "unknown parameter", "dry_forse"]),
+    ("chambers.heater.wall.temperature=200 kg:300 degC:3", ["--sweep START", "is not a temperature", "'200 kg'"]),
+    ("chambers.heater.wall.temperature=200 degC:hot:3", ["--sweep STOP", "cannot read 'hot'"]),
+    ("chambers.heater.wall.temperature=200 degC:1e999 degC:3", ["--sweep STOP", "must be a finite number"]),
+    ("valves.discharge.diameter=-1 mm:5 mm:3", ["--sweep START", "must be >= 0", "(got -0.001)"]),
+    ("valves.discharge.discharge_coefficient=0.5:1.5:3", ["--sweep STOP", "must be between 0 and 1", "(got 1.5)"]),
+    ("chambers.heater.wall.temperature=250 degC:250 degC:3", ["--sweep", "START and STOP are equal"]),
+])
+def test_pss_sweep_against_the_engine(tmp_path, sweep, fragments):
+    text = flpee("pss", U_ENGINE, "--sweep", sweep, "--out", tmp_path / "out")
+    names(text, *fragments)
+    assert not (tmp_path / "out").exists()
+
+
+# --------------------------------------------------------------------------------------------------
+# calibrate: study files, records (empty or corrupt CSV rows), result folder
+# --------------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("kind", ["missing", "folder", "binary", "not_yaml", "list", "empty"])
+def test_calibrate_bad_study_file(tmp_path, kind):
+    path, why = _bad_file(tmp_path, kind)
+    text = flpee("calibrate", path, "--out", tmp_path / "out")
+    names(text, why, path.name)
+    assert not (tmp_path / "out").exists()
+
+
+def _study_with_record(tmp_path: Path, csv_text: str | None) -> Path:
+    """A study of one TUS1 record whose CSV is ``csv_text`` (None: the shipped CSV)."""
+    meta = yaml.safe_load((DATA / "calib_tus1_run1.yaml").read_text())
+    meta["engine"] = str(RIG_TUS1)
+    (tmp_path / "run.yaml").write_text(yaml.safe_dump(meta))
+    csv = tmp_path / "run.csv"
+    if csv_text is None:
+        shutil.copy(DATA / "calib_tus1_run1.csv", csv)
+    else:
+        csv.write_text(csv_text)
+    study = tmp_path / "study.yaml"
+    study.write_text(yaml.safe_dump({
+        "name": "bad", "engine": str(RIG_TUS1), "records": [{"file": str(csv)}], "channels": {"lidar": {}},
+        "parameters": {"columns.main.friction.dry_force": {"initial": "0.05 N", "lower": "0 N", "upper": "1 N"}}}))
+    return study
+
+
+@pytest.mark.parametrize("csv_text, fragments", [
+    ("", ["run.csv"]),
+    ("time_s,lidar\n", ["run.csv", "fewer than 2 samples"]),
+    ("time_s,lidar\n0.0,1.0\n0.01,abc\n0.02,1.2\n", ["run.csv", "lidar", "non-numeric entry 'abc'", "row 3"]),
+    ("time_s,lidar\n0.0,1.0\n0.01,\n0.02,1.2\n", ["run.csv", "lidar", "missing/NaN"]),
+    ("time_s,lidar\n0.0,1.0\nxx,1.1\n0.02,1.2\n", ["run.csv", "time_s", "non-numeric"]),
+    ("time_s,lidar\n0.0,1.0\n0.02,1.1\n0.01,1.2\n", ["run.csv", "not strictly increasing"]),
+    ("t,lidar\n0.0,1.0\n0.01,1.1\n", ["run.csv", "no time column 'time_s'"]),
+    ("time_s,other\n0.0,1.0\n0.01,1.1\n", ["run.csv", "lidar"]),
+])
+def test_calibrate_corrupt_record(tmp_path, csv_text, fragments):
+    study = _study_with_record(tmp_path, csv_text)
+    text = flpee("calibrate", study, "--out", tmp_path / "out")
+    names(text, *fragments)
+    assert not (tmp_path / "out").exists()
+
+
+def test_calibrate_record_csv_is_binary(tmp_path):
+    study = _study_with_record(tmp_path, None)
+    (tmp_path / "run.csv").write_bytes(b"\x00\x01\x02\xff" * 64)
+    text = flpee("calibrate", study, "--out", tmp_path / "out")
+    names(text, "run.csv")
+    assert not (tmp_path / "out").exists()
+
+
+def test_calibrate_out_is_a_file(tmp_path):
+    study = _study_with_record(tmp_path, None)
+    (tmp_path / "out").write_text("x")
+    names(flpee("calibrate", study, "--out", tmp_path / "out"), "--out", "is an existing file")
+
+
+# --------------------------------------------------------------------------------------------------
+# dashboard (its checks live in flpee_opt.dashboard.command; every case fails before a server starts)
+# --------------------------------------------------------------------------------------------------
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.parametrize("args, fragments", [
+    (["--port", "0"], ["--port", "1..65535"]),
+    (["--port", "70000"], ["--port", "1..65535"]),
+    (["--port", "http"], ["--port", "(got 'http')"]),
+    (["--speed", "-1"], ["--speed", "positive"]),
+    (["--speed", "nan"], ["--speed", "positive"]),
+])
+def test_dashboard_bad_options(tmp_path, args, fragments):
+    names(flpee("dashboard", tmp_path, *args), *fragments)
+
+
+def test_dashboard_bad_paths(tmp_path):
+    port = str(_free_port())
+    names(flpee("dashboard", tmp_path / "nowhere", "--port", port), "RECORDS_DIR", "does not exist")
+    (tmp_path / "f.csv").write_text("time_s\n")
+    names(flpee("dashboard", tmp_path / "f.csv", "--port", port), "RECORDS_DIR", "is not a folder")
+    names(flpee("dashboard", "--port", port), "RECORDS_DIR", "--replay")
+    names(flpee("dashboard", tmp_path, "--port", port, "--engine", tmp_path / "none.yaml"), "--engine",
+          "no such engine file")
+
+
+# --------------------------------------------------------------------------------------------------
+# failures that are not bad input: exit code 1 with a status and a hint; unexpected errors without traceback
+# --------------------------------------------------------------------------------------------------
+def test_run_that_does_not_become_periodic_is_exit_1_with_status_and_hint(tmp_path):
+    text = flpee("simulate", TUS2, "--until-periodic", "--max-cycles", "2", "--no-plots", "-q",
+                 "--out", tmp_path / "out", code=1)
+    names(text, "status:", "hint:")
+    assert (tmp_path / "out" / "summary.json").exists()  # the run is recorded, with its status
+
+
+def test_unexpected_error_is_reported_without_traceback(tmp_path, monkeypatch):
+    from flpee_opt import model
+
+    def broken(*args, **kwargs):
+        raise ZeroDivisionError("an error nobody planned for")
+
+    monkeypatch.setattr(model, "build_engine", broken)
+    text = flpee("check", TUS2, code=1)
+    names(text, "internal error", "ZeroDivisionError: an error nobody planned for", "--debug")
+    debug = runner.invoke(app, ["check", str(TUS2), "--debug"])
+    assert debug.exit_code == 1 and "Traceback" in debug.output + (debug.stderr or "")
+
+
+def test_simulation_error_is_exit_1_with_a_hint(monkeypatch):
+    from flpee_opt import simulate
+
+    def failing(self, *args, **kwargs):
+        raise simulate.SimulationError("CVODES failed at t = 0.01 s: CV_CONV_FAILURE")
+
+    monkeypatch.setattr(simulate.Simulator, "run", failing)
+    text = flpee("simulate", TUS2, "--t-end", "0.01", code=1)
+    names(text, "simulation failed", "CV_CONV_FAILURE", "hint:")
+
+
+def test_error_values_are_shown_like_engine_errors():
+    """'  - NAME: message (got VALUE)', the format of flpee_opt.config's errors."""
+    text = flpee("pss", U_ENGINE, "--degree", "42")
+    assert re.search(r"^  - --degree: must be between 1 and 9 .*\(got 42\)$", text, re.MULTILINE), text
+
+
+# --------------------------------------------------------------------------------------------------
+# every command has a case here
+# --------------------------------------------------------------------------------------------------
+COVERED = {"check", "simulate", "pss", "calibrate", "verify", "dashboard"}
+
+
+def test_every_command_is_covered_by_the_battery():
+    """A new command needs bad-input cases in this battery: add them, then list the command in COVERED."""
+    import typer.main
+
+    commands = set(typer.main.get_command(app).commands)
+    assert {"check", "simulate", "pss", "calibrate", "verify"} <= commands
+    assert not commands - COVERED, f"commands without bad-input cases: {sorted(commands - COVERED)}"
