@@ -330,7 +330,7 @@ class AnomalyMonitor:
                 sigma = float(np.sqrt(np.mean(r**2)))
                 if sigma > self.options.noise_factor * lim.noise:
                     self._emit(name, "noise", lo, t, f"noise {lim.fmt_diff(sigma)} RMS, {sigma / lim.noise:.1f} times "
-                               f"the declared {lim.fmt_diff(lim.noise)} (rows {lo + 2}..{hi + 1})", k_end=hi - 1,
+                               f"the declared {lim.fmt_diff(lim.noise)} (from row {lo + 2})", k_end=hi - 1,
                                extend=True)
             b += 1
         self._blocks[name] = b

@@ -254,7 +254,7 @@ class BenchPage:
                             row(self.offset_channel, self.offset_window), row(self.offset_value),
                             self.normalise, row(self.apply, self.clear), self.steps_div, self.export, self.download)
         side = column(self.select, self.follow, self.status, self.meta, self.indicators, transforms, width=340)
-        main = column(self.channels, self.plots, Div(text="<b>Anomalies</b>"), self.anomalies,
+        main = column(self.channels, Div(text="<b>Anomalies</b>"), self.anomalies, self.plots,
                       sizing_mode="stretch_width")
         doc.add_root(column(self.header, row(side, main, sizing_mode="stretch_width"), sizing_mode="stretch_width"))
         doc.title = "flpee dashboard"
