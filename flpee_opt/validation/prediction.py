@@ -88,10 +88,12 @@ def states_at(run: SimulationResult, t_query: np.ndarray) -> tuple[np.ndarray, n
     return X, us[left]
 
 
-def periodic_cycle(engine, p: np.ndarray, options: PSSOptions | None = None) -> tuple[PSSResult, SimulationResult | None]:
-    """The periodic cycle (``periodic_steady_state``) and one period time-stepped from its section state on a
-    ``DENSE_STEP`` grid (the collocation points are too sparse to resample a 500 Hz record)."""
-    result = periodic_steady_state(engine, p, options)
+def periodic_cycle(engine, p: np.ndarray, options: PSSOptions | None = None, x_start: np.ndarray | None = None,
+                   u_start: np.ndarray | None = None) -> tuple[PSSResult, SimulationResult | None]:
+    """The periodic cycle (``periodic_steady_state``, from ``x_start``/``u_start`` if given, e.g. the end of a
+    transient) and one period time-stepped from its section state on a ``DENSE_STEP`` grid (the collocation
+    points are too sparse to resample a 500 Hz record)."""
+    result = periodic_steady_state(engine, p, options, x_start=x_start, u_start=u_start)
     if not result.converged or result.cycle is None:
         return result, None
     cycle = result.cycle

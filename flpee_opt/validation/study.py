@@ -363,14 +363,9 @@ def validate_record(study: StudyModel, base: Path, entry: RecordEntry, params: l
                           f">= {1e3 * min_stroke:.3g} mm)")
         return result
     result.bounds_measured = bounds
-    # the model: periodic cycle (always), transient (for transient records)
-    t1 = time.perf_counter()
-    pss, dense = periodic_cycle(engine, p)
-    result.pss = pss
-    timings["periodic_s"] = time.perf_counter() - t1
-    if pss.converged and dense is not None:
-        result.cycle_prediction = tile_cycle(engine, p, chans, dense, float(pss.cycle.t[-1] - pss.cycle.t[0]), t,
-                                             t_align=float(bounds[0]), align_channel=cycle_name, hysteresis=hyst)
+    # the model: transient (for transient records), periodic cycle (always; from the transient's end state)
+    pred = None
+    x_start = u_start = None
     if entry.prediction == "transient":
         t1 = time.perf_counter()
         pred = transient(engine, p, chans, t)
@@ -378,7 +373,15 @@ def validate_record(study: StudyModel, base: Path, entry: RecordEntry, params: l
         if not pred.readings:
             result.verdict, result.message = "model_does_not_run", f"the model's transient: {pred.message}"
             return result
-    else:
+        x_start, u_start = pred.run.x_final, pred.run.u_final
+    t1 = time.perf_counter()
+    pss, dense = periodic_cycle(engine, p, x_start=x_start, u_start=u_start)
+    result.pss = pss
+    timings["periodic_s"] = time.perf_counter() - t1
+    if pss.converged and dense is not None:
+        result.cycle_prediction = tile_cycle(engine, p, chans, dense, float(pss.cycle.t[-1] - pss.cycle.t[0]), t,
+                                             t_align=float(bounds[0]), align_channel=cycle_name, hysteresis=hyst)
+    if pred is None:
         pred = result.cycle_prediction
         if pred is None:
             result.verdict = "model_does_not_run"
