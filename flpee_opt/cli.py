@@ -17,6 +17,7 @@ options with :class:`flpee_opt.cli_errors.Options` and load engines with :func:`
 
 from __future__ import annotations
 
+import errno
 import os
 import sys
 import traceback
@@ -141,6 +142,10 @@ class FlpeeGroup(TyperGroup):
             raise _Exit(_report(exc)) from None
 
 
+_PATH_ERRNOS = {errno.ENOENT, errno.EISDIR, errno.ENOTDIR, errno.EACCES, errno.EPERM, errno.EEXIST,
+                errno.ENAMETOOLONG, errno.ELOOP, errno.EROFS}  # a path given that cannot be used: bad input
+
+
 def _report(exc: BaseException) -> int:
     """Print ``exc`` as a user-facing error and return the exit code."""
     if _is_debug():
@@ -148,9 +153,13 @@ def _report(exc: BaseException) -> int:
     if isinstance(exc, input_errors()):
         echo_error("error", str(exc))
         return 2
-    if isinstance(exc, (OSError, UnicodeDecodeError)) and not isinstance(exc, (BrokenPipeError, MemoryError)):
+    if isinstance(exc, UnicodeDecodeError) or (isinstance(exc, OSError) and exc.errno in _PATH_ERRNOS):
         echo_error("error", f"cannot read or write a file: {os_error_message(exc)}")
         return 2
+    if isinstance(exc, OSError):  # disk full, I/O error, ...: not the input's fault
+        echo_error("failed", f"{os_error_message(exc)}\n  hint: no new results were written; check the disk and "
+                   "rerun")
+        return 1
     if isinstance(exc, SolverFailure):
         echo_error("failed", str(exc))
         return 1
