@@ -314,7 +314,7 @@ class AnomalyMonitor:
         period = self._period(t)
         if not period:
             return None
-        return max(self.options.min_block, int(round(seconds / period)))
+        return max(self.options.min_block, round(seconds / period))
 
     def _noise_rule(self, name: str, lim: ChannelLimits, t: np.ndarray, x: np.ndarray) -> None:
         size = self._block_size(self.options.noise_window, t)

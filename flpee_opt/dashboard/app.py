@@ -506,7 +506,7 @@ def make_server(folder: Path, port: int, engine: str | None = None, address: str
     origins = [f"localhost:{port}", f"127.0.0.1:{port}", f"{address}:{port}"]
     server = Server({"/": Application(FunctionHandler(make_doc))}, port=port, address=address,
                     allow_websocket_origin=origins, use_index=True)
-    server._flpee_poller = PeriodicCallback(bench.poll, int(poll_s * 1000))  # noqa: SLF001
+    server._flpee_poller = PeriodicCallback(bench.poll, int(poll_s * 1000))
     return server, bench
 
 
@@ -514,7 +514,7 @@ def serve(folder: Path, port: int, engine: str | None = None, address: str = "12
           on_start=None) -> None:
     server, bench = make_server(folder, port, engine, address, poll_s)
     server.start()
-    server._flpee_poller.start()  # noqa: SLF001
+    server._flpee_poller.start()
     if on_start is not None:
         on_start(server, bench)
     try:

@@ -4,6 +4,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -193,7 +194,7 @@ def _own_indicators(t: np.ndarray, values: dict[str, np.ndarray], position: str 
                 out["frequency_hz"] = (len(ups) - 1) / (ups[-1] - ups[0])
                 lo_t, hi_t = ups[0], ups[-1]
                 tops, bottoms = [], []
-                for a, b in zip(ups[:-1], ups[1:], strict=True):
+                for a, b in itertools.pairwise(ups):
                     c = (ts >= a) & (ts < b)
                     tops.append(np.max(x[c]))
                     bottoms.append(np.min(x[c]))
