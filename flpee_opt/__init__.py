@@ -1,3 +1,29 @@
-"""flpee_opt: model, verify, calibrate and optimise Free Liquid Piston Ericsson Engines."""
+"""flpee_opt: model, verify, calibrate and optimise Free Liquid Piston Ericsson Engines.
+
+The public API (see the README's "Python API" section)::
+
+    import flpee_opt as fl
+    engine = fl.load_engine("models/u_engine.yaml")
+    cycle = fl.solve_cycle(engine)
+"""
 
 __version__ = "0.1.0"
+
+from .api import calibrate, load_engine, simulate, solve_cycle, sweep, verify  # noqa: E402
+from .config import ModelError  # noqa: E402
+from .design import (  # noqa: E402
+    CycleEvaluator,
+    CycleMetrics,
+    DesignError,
+    DesignSpace,
+    EvaluatorOptions,
+)
+from .model import Engine  # noqa: E402
+from .periodic.pss import PeriodicSolver, PSSOptions, PSSResult  # noqa: E402
+from .simulate import SimulationError, SimulationResult, Simulator  # noqa: E402
+
+__all__ = [
+    "CycleEvaluator", "CycleMetrics", "DesignError", "DesignSpace", "Engine", "EvaluatorOptions", "ModelError",
+    "PSSOptions", "PSSResult", "PeriodicSolver", "SimulationError", "SimulationResult", "Simulator", "__version__",
+    "calibrate", "load_engine", "simulate", "solve_cycle", "sweep", "verify",
+]

@@ -582,7 +582,7 @@ def verify(
     plots: Annotated[Path | None, typer.Option("--plots", help="Folder for one PNG per case")] = None,
 ) -> None:
     """Run the verification suite (the paper's unit tests TUS) against independent references."""
-    from . import verify as verification
+    from . import verification
 
     opts = Options("flpee verify")
     known = verification.list_cases()

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -91,6 +92,10 @@ class Engine:
     initial_state: ca.Function
     controlled_valves: list[ControlledValve]
     branch_slots: dict[str, tuple[int, int]] = field(default_factory=dict)
+    # where the engine came from (``flpee_opt.load_engine``): the engine file and the overrides applied to
+    # it, so that tools that re-read the file per record or per run (calibration) start from the same engine
+    source: Path | None = None
+    overrides: list[tuple[str, object]] = field(default_factory=list)
 
     # ---------------------------------------------------------------------------------------------
     @property

@@ -13,7 +13,7 @@ import math
 
 import pytest
 
-from flpee_opt import verify
+from flpee_opt import verification as verify
 
 
 def _report(result: verify.CaseResult) -> str:

@@ -93,6 +93,9 @@ class CollocationSolution:
 class CollocationProblem:
     """NLP of the periodic cycle for one schedule and mesh (built once, solved many times)."""
 
+    STALL_STEP = 1.0 / 64.0  # a damped Newton step shorter than this makes no real progress
+    STALL_ITERATIONS = 3  # consecutive short steps after which Newton gives up (``solve_newton``)
+
     def __init__(self, engine: Engine, schedule: CycleSchedule, n_intervals: int = 120, degree: int = 3,
                  scheme: str = "radau", free_params: dict[str, tuple[float, float]] | None = None,
                  objective: str | None = None, min_intervals_per_phase: int = 2, grading: float = 2.0,
@@ -475,8 +478,10 @@ class CollocationProblem:
         A step that would take a mass, a temperature or a phase duration through its bound is bent to halve
         the distance to the bound (projection); the step is halved until |g|_2^2 decreases by the Armijo
         condition (at most 20 halvings).  Converged when max|g| <= tol, or when max|g| <= 100 tol stops
-        falling (round-off floor of the LU solve).  Returns (w, status, iterations, converged); the status
-        names the reason of a failure.
+        falling (round-off floor of the LU solve).  Stalled (a failure) after ``STALL_ITERATIONS``
+        consecutive steps shorter than ``STALL_STEP``: the guess lies outside Newton's region of
+        convergence (typically: no cycle with this schedule), and further halved steps only cost time.
+        Returns (w, status, iterations, converged); the status names the reason of a failure.
         """
 
         w = np.asarray(w0, dtype=float).copy()
@@ -486,6 +491,7 @@ class CollocationProblem:
         norm = float(np.max(np.abs(g)))
         lb = self.lbx[: w.size]
         bounded = np.isfinite(lb)
+        short_steps = 0
         for it in range(max_iter):
             if norm <= tol:
                 return w, "Newton_Converged", it, True
@@ -513,6 +519,10 @@ class CollocationProblem:
             previous = norm
             w, g, data, merit = w_try, g_try, data_try, merit_try
             norm = float(np.max(np.abs(g)))
+            short_steps = short_steps + 1 if alpha < self.STALL_STEP else 0
+            if short_steps >= self.STALL_ITERATIONS and norm > 100.0 * tol:
+                return w, f"Newton_Stalled (max|g| {norm:.2e}, {short_steps} steps shorter than {self.STALL_STEP:g})", \
+                    it + 1, False
             if norm <= 100.0 * tol and norm > 0.5 * previous:
                 # no longer quadratic near 1e-10: the round-off floor of the LU solve (ill-conditioned
                 # Jacobian, e.g. symmetric columns reaching their dead centres together)

@@ -33,12 +33,13 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from itertools import pairwise
 from typing import Any
 
 import numpy as np
 
 from ..model import Engine
-from ..simulate import Event, SimulationResult, Simulator
+from ..simulate import Event, SimulationError, SimulationResult, Simulator
 from ..summary import cycle_summary
 from .collocation import CollocationProblem, CollocationSolution
 from .schedule import CycleSchedule, ScheduleError, schedule_from_simulation
@@ -70,6 +71,14 @@ class PSSOptions:
     verbose: bool = False
     max_schedule_updates: int = 3
     fallback_cycles: int = 600  # time-stepping cycles to decide the verdict when collocation fails
+    fallback_lean: bool = False  # the fallback with the lean warm-up simulator instead of the engine's own
+    ipopt: bool = True  # IPOPT after Newton fails (up to 300 iterations: costly on a design without a cycle)
+    # early death: when the collocation from a map step fails, simulate death_probe_cycles from the map
+    # step's state; a stroke that keeps falling there (each cycle below the last, ending below
+    # death_stroke_ratio of the warm-up's stroke) is the verdict "no self-sustained cycle" (``_dying``)
+    early_death: bool = False
+    death_probe_cycles: int = 4
+    death_stroke_ratio: float = 0.9
 
 
 @dataclass
@@ -325,101 +334,163 @@ def warmup_simulator(engine: Engine, p: np.ndarray, options: PSSOptions) -> Simu
                      event_tolerance=options.warmup_event_tolerance, bookkeeping=False, chunk=16)
 
 
-def periodic_steady_state(engine: Engine, p: np.ndarray | None = None, options: PSSOptions | None = None,
-                          x_start: np.ndarray | None = None, u_start: np.ndarray | None = None) -> PSSResult:
-    """Find the periodic cycle of ``engine`` (see module docstring)."""
-    options = options or PSSOptions()
-    p = engine.p_values.copy() if p is None else np.asarray(p, dtype=float)
-    timings: dict[str, float] = {}
-    t0 = time.perf_counter()
-    sim = warmup_simulator(engine, p, options)
-    m = options.warmup_cycles
-    run = sim.run(until_periodic=True, max_cycles=m, min_cycles=min(2, m), keep_cycles=1, x0=x_start, u0=u_start,
-                  min_stroke=options.min_stroke)
-    cycles = run.cycles
-    timings["warmup_s"] = time.perf_counter() - t0
-    dead = _dead(engine, p, run, cycles, options, timings)
-    if dead is not None:
-        return dead
-    natural = run  # the engine's own trajectory from its start (the map steps and RRE jump off it)
-    # Newton on the cycle map, each step followed by the collocation solve (Newton only) from its state
-    fine: dict[tuple, CollocationProblem] = {}
-    coarse: dict[tuple, CollocationProblem] = {}
-    first = ""
-    unstable_cycle: PSSResult | None = None
-    for step in range(options.map_steps):
-        t0 = time.perf_counter()
-        near = _section_defect(run) <= options.map_tolerance  # near-periodic already: no step needed
+class PeriodicSolver:
+    """The periodic-steady-state pipeline of one engine (module docstring), keeping its simulators and its
+    collocation problems (by schedule structure) across solves: the cycle at new parameter values costs
+    no rebuild.  ``periodic_steady_state`` is one solve of a fresh solver; design loops, sweeps and the
+    :class:`~flpee_opt.design.CycleEvaluator` keep one."""
+
+    def __init__(self, engine: Engine, options: PSSOptions | None = None) -> None:
+        self.engine = engine
+        self.options = options or PSSOptions()
+        self._lean: Simulator | None = None
+        self._accurate: Simulator | None = None
+        self.fine: dict[tuple, CollocationProblem] = {}  # n_intervals problems by schedule structure
+        self.coarse: dict[tuple, CollocationProblem] = {}  # map_intervals problems (cycle-map linearisation)
+
+    def lean_simulator(self, p: np.ndarray) -> Simulator:
+        """The warm-up's simulator (``warmup_simulator``), built once, at parameter values ``p``."""
+        if self._lean is None:
+            self._lean = warmup_simulator(self.engine, p, self.options)
+        self._lean.p = np.asarray(p, dtype=float).copy()
+        return self._lean
+
+    def accurate_simulator(self, p: np.ndarray) -> Simulator:
+        """The engine's own simulator (its tolerances, bookkeeping), built once: the fallback's verdict."""
+        if self._accurate is None:
+            self._accurate = Simulator(self.engine, p)
+        self._accurate.p = np.asarray(p, dtype=float).copy()
+        return self._accurate
+
+    def solve(self, p: np.ndarray | None = None, x_start: np.ndarray | None = None,
+              u_start: np.ndarray | None = None, on_section: bool = False,
+              warmup_cycles: int | None = None) -> PSSResult:
+        """The cycle at parameter values ``p`` (default the engine file's), warming up from ``x_start``
+        (default the engine's initial state) for ``warmup_cycles`` (default ``options.warmup_cycles``).
+        ``on_section``: ``x_start`` lies on the Poincare section (e.g. the start state of a cycle found for
+        nearby parameter values), so that one warm-up cycle is enough for the Newton step on the cycle map.
+        A time-stepping failure (CVODES, a non-finite state, an initial state beyond a physical limit) is the
+        verdict 'failed' with its message, never an exception."""
+        p = self.engine.p_values.copy() if p is None else np.asarray(p, dtype=float)
+        timings: dict[str, float] = {}
+        cycles = self.options.warmup_cycles if warmup_cycles is None else warmup_cycles
         try:
-            if near:
-                schedule, x_new, _ = schedule_from_simulation(run)
-            else:
-                x_new, schedule = map_newton_step(engine, sim, run, p, options, coarse)
-        except (ScheduleError, RuntimeError, np.linalg.LinAlgError) as exc:
-            first = f"map step {step + 1}: {exc}"
-            break
-        finally:
-            timings["map_steps_s"] = timings.get("map_steps_s", 0.0) + time.perf_counter() - t0
-        result = solve_from_schedule(engine, p, sim, schedule, x_new, options, timings, cycles, fine, method="newton")
-        if result.verdict == "cycle":
-            result.message += f" (warm-up of {cycles} cycles, {step + 1} map steps)"
-            if result.stable is not False:
-                return result
-            # Newton finds unstable cycles too (e.g. one with the tank below the discharge pressure, whose
-            # equilibrium is unstable): the engine cannot run on it, so time-stepping decides below
-            unstable_cycle = result
-            break
-        first = result.message
-        if near:
-            break  # simulating on from here would repeat the same cycle: take the robust path
+            return self._solve(p, x_start, u_start, timings, on_section, cycles)
+        except SimulationError as exc:
+            return PSSResult("failed", f"time-stepping failed: {exc}", self.engine, p, timings=timings)
+
+    def resolve(self, previous: PSSResult, p: np.ndarray, max_substeps: int = 8,
+                last_resort: bool = True) -> PSSResult | None:
+        """Continuation from ``previous`` to ``p`` (module function ``resolve``)."""
+        return resolve(previous, p, self.options, max_substeps=max_substeps, last_resort=last_resort)
+
+    def _solve(self, p: np.ndarray, x_start: np.ndarray | None, u_start: np.ndarray | None,
+               timings: dict[str, float], on_section: bool, m: int) -> PSSResult:
+        engine, options = self.engine, self.options
         t0 = time.perf_counter()
-        nxt = sim.run(until_periodic=True, max_cycles=1, min_cycles=1, keep_cycles=1, x0=x_new, u0=run.u_final,
-                      start_on_section=True, min_stroke=options.min_stroke)
-        timings["warmup_s"] += time.perf_counter() - t0
-        cycles += nxt.cycles
-        if nxt.status in ("no_cycle", "stopped") or len(nxt.sections) < 2 or (
-                _section_defect(nxt) > 2.0 * _section_defect(run)):
-            break  # the step went wrong: continue from the last good cycle
-        run = nxt
-    if unstable_cycle is not None:
-        result = unstable_cycle
-    else:
-        # the robust path: RRE-accelerated warm-up, Newton then IPOPT, then time-stepping to decide
-        t0 = time.perf_counter()
-        longer, message, more = warm_up(sim, options, run.sections[-1][1], run.u_final, on_section=True)
-        timings["warmup_s"] += time.perf_counter() - t0
-        cycles += more
-        if longer is None:
-            return PSSResult("no_cycle", f"no self-sustained cycle: {message}", engine, p, timings=timings,
-                             warmup_cycles=cycles)
-        dead = _dead(engine, p, longer, cycles, options, timings)
+        sim = self.lean_simulator(p)
+        run = sim.run(until_periodic=True, max_cycles=m, min_cycles=min(2, m), keep_cycles=1, x0=x_start,
+                      u0=u_start, min_stroke=options.min_stroke, start_on_section=on_section)
+        cycles = run.cycles
+        timings["warmup_s"] = time.perf_counter() - t0
+        dead = _dead(engine, p, run, cycles, options, timings)
         if dead is not None:
             return dead
-        run = longer
-        result = solve_from_run(engine, p, sim, run, options, timings, cycles, fine)
-        if first and result.verdict == "cycle":
-            result.message += f" (after the map steps failed: {first})"
-    unstable = result.verdict == "cycle" and result.stable is False
-    if (result.verdict == "failed" or unstable) and options.fallback_cycles > 0:
-        # an unstable cycle is not one the engine can run on: the warm-up may have stopped short of the
-        # attractor (e.g. before the tank reached the discharge pressure), so let time-stepping decide
-        first = result.message
-        # let the time-stepper decide: run on along the engine's own trajectory (not from an extrapolated
-        # state, which may lie on the far side of an unstable cycle) until periodic or dead
-        t0 = time.perf_counter()
-        accurate = Simulator(engine, p)  # the verdict is the engine's own time-stepping, at its own tolerances
-        longer = accurate.run(until_periodic=True, max_cycles=options.fallback_cycles, keep_cycles=1,
-                              x0=natural.x_final, u0=natural.u_final, start_on_section=True)
-        timings["fallback_s"] = time.perf_counter() - t0
-        cycles += longer.cycles
-        if longer.status in ("no_cycle", "stopped"):
-            return PSSResult("no_cycle", f"no self-sustained cycle: {longer.message} (collocation had failed: "
-                             f"{result.message})", engine, p, timings=timings, warmup=longer, warmup_cycles=cycles)
-        if longer.status == "periodic":
-            result = solve_from_run(engine, p, sim, longer, options, timings, cycles, fine)
-            result.message += (f" (after a fallback of {longer.cycles} time-stepping cycles; first attempt: "
-                               f"{first})")
-    return result
+        natural = run  # the engine's own trajectory from its start (the map steps and RRE jump off it)
+        # Newton on the cycle map, each step followed by the collocation solve (Newton only) from its state
+        fine, coarse = self.fine, self.coarse
+        first = ""
+        unstable_cycle: PSSResult | None = None
+        for step in range(options.map_steps):
+            t0 = time.perf_counter()
+            near = _section_defect(run) <= options.map_tolerance  # near-periodic already: no step needed
+            try:
+                if near:
+                    schedule, x_new, _ = schedule_from_simulation(run)
+                else:
+                    x_new, schedule = map_newton_step(engine, sim, run, p, options, coarse)
+            except (ScheduleError, RuntimeError, np.linalg.LinAlgError) as exc:
+                first = f"map step {step + 1}: {exc}"
+                break
+            finally:
+                timings["map_steps_s"] = timings.get("map_steps_s", 0.0) + time.perf_counter() - t0
+            result = solve_from_schedule(engine, p, sim, schedule, x_new, options, timings, cycles, fine,
+                                         method="newton")
+            if result.verdict == "cycle":
+                result.message += f" (warm-up of {cycles} cycles, {step + 1} map steps)"
+                if result.stable is not False:
+                    return result
+                # Newton finds unstable cycles too (e.g. one with the tank below the discharge pressure, whose
+                # equilibrium is unstable): the engine cannot run on it, so time-stepping decides below
+                unstable_cycle = result
+                break
+            first = result.message
+            if near:
+                break  # simulating on from here would repeat the same cycle: take the robust path
+            t0 = time.perf_counter()
+            n_probe = options.death_probe_cycles if options.early_death else 1
+            nxt = sim.run(until_periodic=True, max_cycles=n_probe, min_cycles=n_probe, keep_cycles=n_probe, x0=x_new,
+                          u0=run.u_final, start_on_section=True, min_stroke=options.min_stroke)
+            timings["warmup_s"] += time.perf_counter() - t0
+            cycles += nxt.cycles
+            if options.early_death:
+                evidence = _dying(natural, nxt, options)
+                if evidence:
+                    return PSSResult("no_cycle", f"no self-sustained cycle: {evidence} (after {cycles} cycles)",
+                                     engine, p, timings=timings, warmup=nxt, warmup_cycles=cycles)
+            if nxt.status in ("no_cycle", "stopped") or len(nxt.sections) < 2 or (
+                    _section_defect(nxt) > 2.0 * _section_defect(run)):
+                break  # the step went wrong: continue from the last good cycle
+            run = nxt
+        if unstable_cycle is not None:
+            result = unstable_cycle
+        else:
+            # the robust path: RRE-accelerated warm-up, Newton then IPOPT, then time-stepping to decide
+            t0 = time.perf_counter()
+            longer, message, more = warm_up(sim, options, run.sections[-1][1], run.u_final, on_section=True)
+            timings["warmup_s"] += time.perf_counter() - t0
+            cycles += more
+            if longer is None:
+                return PSSResult("no_cycle", f"no self-sustained cycle: {message}", engine, p, timings=timings,
+                                 warmup_cycles=cycles)
+            dead = _dead(engine, p, longer, cycles, options, timings)
+            if dead is not None:
+                return dead
+            run = longer
+            result = solve_from_run(engine, p, sim, run, options, timings, cycles, fine,
+                                    method="auto" if options.ipopt else "newton")
+            if first and result.verdict == "cycle":
+                result.message += f" (after the map steps failed: {first})"
+        unstable = result.verdict == "cycle" and result.stable is False
+        if (result.verdict == "failed" or unstable) and options.fallback_cycles > 0:
+            # an unstable cycle is not one the engine can run on: the warm-up may have stopped short of the
+            # attractor (e.g. before the tank reached the discharge pressure), so let time-stepping decide:
+            # run on along the engine's own trajectory (not from an extrapolated state, which may lie on the
+            # far side of an unstable cycle) until periodic or dead
+            first = result.message
+            t0 = time.perf_counter()
+            # the verdict is the engine's own time-stepping (or the lean simulator's, on request)
+            stepper = sim if options.fallback_lean else self.accurate_simulator(p)
+            longer = stepper.run(until_periodic=True, max_cycles=options.fallback_cycles, keep_cycles=1,
+                                  x0=natural.x_final, u0=natural.u_final, start_on_section=True)
+            timings["fallback_s"] = time.perf_counter() - t0
+            cycles += longer.cycles
+            if longer.status in ("no_cycle", "stopped"):
+                return PSSResult("no_cycle", f"no self-sustained cycle: {longer.message} (collocation had failed: "
+                                 f"{result.message})", engine, p, timings=timings, warmup=longer, warmup_cycles=cycles)
+            if longer.status == "periodic":
+                result = solve_from_run(engine, p, sim, longer, options, timings, cycles, fine,
+                                        method="auto" if options.ipopt else "newton")
+                result.message += (f" (after a fallback of {longer.cycles} time-stepping cycles; first attempt: "
+                                   f"{first})")
+        return result
+
+
+def periodic_steady_state(engine: Engine, p: np.ndarray | None = None, options: PSSOptions | None = None,
+                          x_start: np.ndarray | None = None, u_start: np.ndarray | None = None) -> PSSResult:
+    """Find the periodic cycle of ``engine`` (see module docstring): one solve of a fresh
+    :class:`PeriodicSolver` (keep the solver for repeated solves)."""
+    return PeriodicSolver(engine, options).solve(p, x_start, u_start)
 
 
 def _dead(engine: Engine, p: np.ndarray, run: SimulationResult, cycles: int, options: PSSOptions,
@@ -438,16 +509,56 @@ def _dead(engine: Engine, p: np.ndarray, run: SimulationResult, cycles: int, opt
     return None
 
 
+def _cycle_strokes(run: SimulationResult) -> list[float]:
+    """Per simulated cycle (section to section), the smallest stroke (m) among the columns, from the samples
+    (which include the dead-centre events)."""
+    engine = run.engine
+    idx = [engine.state_index(f"{c.name}.x") for c in engine.config.columns]
+    out = []
+    for (t_a, _, _), (t_b, _, _) in zip(run.sections[:-1], run.sections[1:], strict=True):
+        inside = (run.t >= t_a - 1e-12) & (run.t <= t_b + 1e-12)
+        if not np.any(inside):
+            continue
+        x = run.x[inside][:, idx] * engine.x_scale[idx]
+        out.append(float(np.min(x.max(axis=0) - x.min(axis=0))))
+    return out
+
+
+def _dying(warmup: SimulationResult, probe: SimulationResult, options: PSSOptions) -> str:
+    """Evidence that the engine is dying, from the cycles simulated after a Newton step on the cycle map
+    (``probe``, started from the step's state), or "" when there is none.
+
+    The map step jumps over the slow transient of the buffer tank (hundreds of cycles) to where the
+    linearised cycle map says the cycle lies.  On an engine that cannot sustain itself that state has a
+    much smaller stroke than the warm-up's and the stroke keeps falling from it cycle after cycle; on an
+    engine with a cycle the stroke from the step's state stays near the warm-up's and settles (measured on
+    the random designs of ``benchmarks/pss_random_designs.py``).  The verdict needs both: a stroke that
+    falls in every probed cycle and ends below ``death_stroke_ratio`` times the warm-up's, or the
+    simulator's own "no cycle" (the stroke fell below ``min_stroke``)."""
+    before = _stroke(warmup)
+    if probe.status == "no_cycle":
+        return f"from the cycle map's fixed-point estimate the engine stops ({probe.message})"
+    strokes = _cycle_strokes(probe)
+    if before is None or len(strokes) < max(options.death_probe_cycles, 2):
+        return ""
+    falling = all(b < a for a, b in pairwise(strokes))
+    if falling and strokes[-1] < options.death_stroke_ratio * before:
+        return (f"the engine is running down: the Newton step on the cycle map (over the slow buffer-tank "
+                f"transient) leads to a stroke of {strokes[0] * 1e3:.4g} mm that keeps falling, to "
+                f"{strokes[-1] * 1e3:.4g} mm in {len(strokes)} cycles, against {before * 1e3:.4g} mm in the warm-up")
+    return ""
+
+
 def solve_from_run(engine: Engine, p: np.ndarray, sim: Simulator, run: SimulationResult, options: PSSOptions,
                    timings: dict[str, float], cycles: int,
-                   problems: dict[tuple, CollocationProblem] | None = None) -> PSSResult:
+                   problems: dict[tuple, CollocationProblem] | None = None, method: str = "auto") -> PSSResult:
     """Steps 3-6 of the module docstring, from a near-periodic simulation ``run``."""
     try:
         schedule, xa, _ = schedule_from_simulation(run)
     except ScheduleError as exc:
         return PSSResult("failed", f"cannot derive the cycle's schedule: {exc}", engine, p, timings=timings,
                          warmup=run, warmup_cycles=cycles)
-    return solve_from_schedule(engine, p, sim, schedule, xa, options, timings, cycles, problems)
+    return solve_from_schedule(engine, p, sim, schedule, xa, options, timings, cycles, problems, method=method)
 
 
 def solve_from_schedule(engine: Engine, p: np.ndarray, sim: Simulator, schedule: CycleSchedule,
@@ -474,7 +585,8 @@ def solve_from_schedule(engine: Engine, p: np.ndarray, sim: Simulator, schedule:
         timings["guess_s"] = timings.get("guess_s", 0.0) + time.perf_counter() - t0
         sol = problem.solve(p, w0, method=method)
         timings["solve_s"] = timings.get("solve_s", 0.0) + sol.wall_time_s
-        result = PSSResult("cycle" if sol.success else "failed", "", engine, p, schedule=problem.schedule,
+        # the schedule of this solve (a cached problem of the same structure may have been built for another)
+        result = PSSResult("cycle" if sol.success else "failed", "", engine, p, schedule=schedule,
                            collocation=sol, timings=timings, warmup_cycles=cycles, problem=problem)
         if not sol.success:
             result.message = (f"collocation failed: {sol.solver} status {sol.status} after {sol.iterations} iterations, "
@@ -535,14 +647,17 @@ def finish(result: PSSResult, options: PSSOptions) -> PSSResult:
     return result
 
 
-def resolve(previous: PSSResult, p: np.ndarray, options: PSSOptions, max_substeps: int = 8) -> PSSResult | None:
+def resolve(previous: PSSResult, p: np.ndarray, options: PSSOptions, max_substeps: int = 8,
+            last_resort: bool = True) -> PSSResult | None:
     """Warm start at new parameter values with the previous schedule, mesh and solution (continuation).
 
     The solve starts from the previous solution; if it fails, the parameter change is split into 2, 4, ...
     up to ``max_substeps`` equal sub-steps, each warm-started from the last (natural-parameter
     continuation with step halving).  Returns None when the previous solution cannot be continued (no
     solution, every subdivision failed, or the new solution leaves the schedule): the caller then runs the
-    full pipeline.
+    full pipeline.  ``last_resort``: IPOPT (up to 300 iterations) on the finest subdivision's last point
+    when Newton fails there; without it a failure returns None at once (a design loop that has a cheaper
+    path prefers that).
     """
     if previous.problem is None or previous.collocation is None or not previous.converged:
         return None
@@ -556,7 +671,7 @@ def resolve(previous: PSSResult, p: np.ndarray, options: PSSOptions, max_substep
         for k in range(1, n + 1):
             # Newton only, except on the finest subdivision's last point: IPOPT's fallback (up to 300
             # iterations) would cost more than halving the step again
-            last_chance = n * 2 > max_substeps and k == n
+            last_chance = last_resort and n * 2 > max_substeps and k == n
             sol = problem.solve(p_old + (p_new - p_old) * k / n, w, method="auto" if last_chance else "newton")
             if not sol.success or check_consistency(engine, schedule, sol):
                 ok = False

@@ -1,0 +1,23 @@
+"""The design layer: design spaces over an engine's parameters and a fast, never-raising cycle evaluator.
+
+* :mod:`.space`     - :class:`DesignSpace` (named variables mapped onto parameter paths, bounds, checks) and
+  its YAML schema :class:`DesignSpaceSpec`, shared by the design study files
+* :mod:`.evaluator` - :class:`CycleEvaluator` (one design in, :class:`CycleMetrics` out; solvers and solved
+  cycles kept across calls)
+"""
+
+from .evaluator import VERDICTS, CycleEvaluator, CycleMetrics, EvaluatorOptions, metrics_from_result
+from .space import (
+                    DesignCheck,
+                    DesignError,
+                    DesignSpace,
+                    DesignSpaceSpec,
+                    DesignVariable,
+                    VariableSpec,
+                    load_design_spec,
+                    space_from_file,
+)
+
+__all__ = ["VERDICTS", "CycleEvaluator", "CycleMetrics", "DesignCheck", "DesignError", "DesignSpace",
+           "DesignSpaceSpec", "DesignVariable", "EvaluatorOptions", "VariableSpec", "load_design_spec",
+           "metrics_from_result", "space_from_file"]

@@ -1,0 +1,244 @@
+"""The cycle evaluator: one engine design in, its periodic cycle's figures out, fast and without exceptions.
+
+``CycleEvaluator(engine, space).evaluate(design) -> CycleMetrics``.  The evaluator keeps one
+:class:`~flpee_opt.periodic.pss.PeriodicSolver` (its simulators and its collocation problems, cached by
+schedule structure) for all designs, and the stable cycles it has found:
+
+1. the design is checked (:meth:`DesignSpace.check`: bounds and the engine file's rules); an invalid
+   design is the verdict ``invalid_design`` with the rule it broke;
+2. **warm start**: the start state of the cycle of the nearest design already solved with a stable
+   cycle (distance in the unit cube of the design space) starts a one-cycle warm-up, followed by the
+   Newton step on the cycle map and the collocation solve (``PeriodicSolver.solve(on_section=True)``);
+   a stable cycle is the answer.  (Continuing the neighbour's collocation solution by Newton directly
+   fails on random designs: they lie too far apart.)  The warm start finds the stable cycle nearest to
+   the neighbour's; an engine with two stable cycles at one design would need time-stepping from its
+   own start to tell which one it reaches;
+3. otherwise the full pipeline of ``periodic_steady_state`` (warm-up, Newton step on the cycle map,
+   event-aligned collocation, Floquet multipliers), with the options of :class:`EvaluatorOptions`: by
+   default IPOPT is not used after Newton fails (it costs up to 300 iterations on a design without a
+   cycle), a dying engine is recognised early (``PSSOptions.early_death``) and the time-stepping that
+   decides a doubtful verdict uses the lean simulator.
+
+Verdicts: ``stable_cycle``, ``unstable_cycle`` (a periodic solution with a Floquet multiplier outside
+the unit circle: the engine cannot run on it), ``no_cycle`` (no self-sustained cycle: the engine stops),
+``invalid_design``, ``solver_failed`` (with the solver's status).  Each comes with a plain message.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..model import Engine
+from ..periodic.pss import PeriodicSolver, PSSOptions, PSSResult
+from .space import DesignSpace
+
+VERDICTS = ("stable_cycle", "unstable_cycle", "no_cycle", "invalid_design", "solver_failed")
+
+
+@dataclass
+class EvaluatorOptions:
+    """Options of :class:`CycleEvaluator`.
+
+    ``pss``: the periodic solver's options (default: those of ``flpee pss`` with ``ipopt=False``,
+    ``early_death=True`` and ``fallback_lean=True``, see :class:`PSSOptions`); ``warm_start``: continue
+    from the nearest stable design already solved; ``warm_start_max_distance``: only from designs this
+    close (Euclidean distance in the unit cube of the design space; ``inf``: any); ``warm_start_substeps``:
+    sub-steps of the continuation before giving up on it; ``history``: stable cycles kept for warm starts.
+    """
+
+    pss: PSSOptions = field(default_factory=lambda: PSSOptions(ipopt=False, early_death=True, fallback_lean=True))
+    warm_start: bool = True
+    warm_start_max_distance: float = math.inf
+    history: int = 400
+
+
+@dataclass
+class CycleMetrics:
+    """The figures of one design's periodic cycle (SI units; ``None`` where there is no cycle).
+
+    Powers are cycle means (W): ``net_power_w`` = pneumatic + generator power; ``pneumatic_power_w`` is
+    the indicated work of the gas spaces on the liquid minus what leaves as surplus-air expansion work
+    (``summary.cycle_summary``); ``efficiency`` = net power / heat input from the hot walls.
+    Clearances (m) are the smallest distances over the cycle's collocation points between each branch's
+    liquid level and its cylinder head (``clearance_head_m``) and its bottom (``clearance_bottom_m``).
+    """
+
+    verdict: str
+    message: str
+    design: dict[str, float] = field(default_factory=dict)
+    period_s: float | None = None
+    frequency_hz: float | None = None
+    net_power_w: float | None = None
+    pneumatic_power_w: float | None = None
+    generator_power_w: float | None = None
+    heat_input_w: float | None = None
+    efficiency: float | None = None
+    delivered_mass_flow_kg_s: float | None = None
+    stroke_m: dict[str, float] = field(default_factory=dict)
+    clearance_head_m: dict[str, float] = field(default_factory=dict)
+    clearance_bottom_m: dict[str, float] = field(default_factory=dict)
+    pressure_min_pa: dict[str, float] = field(default_factory=dict)
+    pressure_max_pa: dict[str, float] = field(default_factory=dict)
+    spectral_radius: float | None = None
+    method: str = ""
+    iterations: int | None = None
+    wall_time_s: float = 0.0
+    warm_start: bool = False
+    timings_s: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def has_cycle(self) -> bool:
+        return self.verdict in ("stable_cycle", "unstable_cycle")
+
+    @property
+    def feasible(self) -> bool:
+        """A cycle the engine can run on."""
+        return self.verdict == "stable_cycle"
+
+    @property
+    def min_clearance_m(self) -> float | None:
+        values = list(self.clearance_head_m.values()) + list(self.clearance_bottom_m.values())
+        return min(values) if values else None
+
+    def to_row(self) -> dict[str, Any]:
+        """One flat row (for ``pandas.DataFrame``): design variables, verdict, figures, per-column and
+        per-branch/chamber entries as ``stroke_m.<column>``, ``clearance_head_m.<branch>``, ...."""
+        row: dict[str, Any] = dict(self.design)
+        for key, value in asdict(self).items():
+            if key in ("design", "timings_s"):
+                continue
+            if isinstance(value, dict):
+                row.update({f"{key}.{k}": v for k, v in value.items()})
+            else:
+                row[key] = value
+        return row
+
+
+class CycleEvaluator:
+    """Evaluates designs of ``engine`` in ``space`` (see module docstring).  Build once; ``evaluate`` many
+    times: the solvers and the solved cycles are kept across calls."""
+
+    def __init__(self, engine: Engine, space: DesignSpace | None = None, options: EvaluatorOptions | None = None):
+        self.engine = engine
+        self.space = space
+        self.options = options or EvaluatorOptions()
+        self.solver = PeriodicSolver(engine, self.options.pss)
+        self._solved: list[tuple[np.ndarray, PSSResult]] = []  # (unit-cube point, stable result)
+        self.n_evaluations = 0
+        self.last_result: PSSResult | None = None  # the periodic solver's result of the last evaluation
+
+    # ---------------------------------------------------------------------------------------------
+    def evaluate(self, design: dict[str, float] | None = None) -> CycleMetrics:
+        """The cycle of ``design`` ({variable: SI value}; None or {}: the engine file's own values).  Never
+        raises: an invalid design, a dying engine or a failed solver are verdicts with a message."""
+        t0 = time.perf_counter()
+        self.n_evaluations += 1
+        design = dict(design or {})
+        try:
+            metrics = self._evaluate(design)
+        except Exception as exc:  # noqa: BLE001 - an evaluator never raises; the message keeps the cause
+            metrics = CycleMetrics("solver_failed", f"internal error while evaluating the design: "
+                                                    f"{type(exc).__name__}: {exc}", design=design)
+        metrics.wall_time_s = time.perf_counter() - t0
+        return metrics
+
+    def evaluate_many(self, designs: list[dict[str, float]]) -> list[CycleMetrics]:
+        return [self.evaluate(d) for d in designs]
+
+    # ---------------------------------------------------------------------------------------------
+    def _evaluate(self, design: dict[str, float]) -> CycleMetrics:
+        if self.space is None:
+            if design:
+                return CycleMetrics("invalid_design", f"no design space: cannot set {sorted(design)}", design=design)
+            p, z = self.engine.p_values.copy(), np.zeros(0)
+        else:
+            if not design:
+                design = self.space.baseline
+            check = self.space.check(design)
+            if not check.valid:
+                return CycleMetrics("invalid_design", check.message, design=design)
+            p, z = check.p, self.space.to_unit(check.design)
+        result, warm = None, False
+        if self.options.warm_start and self._solved:
+            result = self._warm_start(z, p)
+            warm = result is not None
+        if result is None:
+            result = self.solver.solve(p)
+        self.last_result = result
+        metrics = metrics_from_result(result, design)
+        metrics.warm_start = warm
+        if metrics.verdict == "stable_cycle":
+            self._solved.append((z, result))
+            if len(self._solved) > self.options.history:
+                del self._solved[0]
+        return metrics
+
+    def _warm_start(self, z: np.ndarray, p: np.ndarray) -> PSSResult | None:
+        """The cycle from the nearest stable design already solved: its cycle's start state (on the Poincare
+        section) starts a one-cycle warm-up, then the Newton step on the cycle map and the collocation solve
+        of the full pipeline.  None (the cold pipeline decides) unless that gives a stable cycle."""
+        distances = [float(np.linalg.norm(zz - z)) if zz.size else 0.0 for zz, _ in self._solved]
+        k = int(np.argmin(distances))
+        if distances[k] > self.options.warm_start_max_distance:
+            return None
+        near = self._solved[k][1].collocation
+        result = self.solver.solve(p, near.x0, near.u[0], on_section=True, warmup_cycles=1)
+        if result.verdict == "no_cycle" and "running down" in result.message:
+            # the early-death evidence (``pss._dying``) holds from any start near a running cycle
+            return result
+        if result.verdict != "cycle" or result.stable is not True:
+            return None  # the full pipeline from the engine's own start decides
+        result.message += f" (warm start from a solved design at distance {distances[k]:.3g})"
+        return result
+
+
+def metrics_from_result(result: PSSResult, design: dict[str, float] | None = None) -> CycleMetrics:
+    """:class:`CycleMetrics` of a periodic-solver result (the same figures as ``summary.json``)."""
+    design = dict(design or {})
+    col = result.collocation
+    timings = dict(result.timings)
+    solver_info = {"method": "", "iterations": None}
+    if col is not None:
+        solver_info = {"method": f"collocation ({col.solver} {col.status})", "iterations": col.iterations}
+    if "fallback_s" in timings:
+        solver_info["method"] += " after a time-stepping fallback"
+    if result.verdict == "no_cycle":
+        return CycleMetrics("no_cycle", result.message, design=design, timings_s=timings,
+                            method=solver_info["method"] or "time-stepping warm-up")
+    if result.verdict != "cycle" or result.cycle is None:
+        return CycleMetrics("solver_failed", result.message, design=design, timings_s=timings,
+                            method=solver_info["method"], iterations=solver_info["iterations"])
+    s = result.summary()
+    engine, p, cycle = result.engine, result.p, result.cycle
+    y = cycle.output_array()
+    head, bottom = {}, {}
+    for column in engine.config.columns:
+        for branch in column.branches:
+            level = y[:, engine.output_index(f"{branch.name}.level")]
+            height = engine.param_value(f"columns.{column.name}.branches.{branch.name}.cylinder_height", p)
+            rest = engine.param_value(f"columns.{column.name}.branches.{branch.name}.rest_level", p)
+            head[branch.name] = float(height - rest - level.max())
+            bottom[branch.name] = float(rest + level.min())
+    stable = result.stable
+    verdict = "stable_cycle" if stable is not False else "unstable_cycle"
+    message = result.message if stable is not None else result.message + " (stability not computed)"
+    return CycleMetrics(
+        verdict, message, design=design,
+        period_s=s["period_s"], frequency_hz=s["frequency_hz"], net_power_w=s["net_power_w"],
+        pneumatic_power_w=s.get("pneumatic_power_w"), generator_power_w=s.get("generator_power_w"),
+        heat_input_w=s["heat_input_w"], efficiency=s["efficiency"],
+        delivered_mass_flow_kg_s=s.get("delivered_mass_flow_kg_s"),
+        stroke_m={name: c["stroke_m"] for name, c in s["columns"].items()},
+        clearance_head_m=head, clearance_bottom_m=bottom,
+        pressure_min_pa={name: c["p_min_pa"] for name, c in s["chambers"].items() if "p_min_pa" in c},
+        pressure_max_pa={name: c["p_max_pa"] for name, c in s["chambers"].items() if "p_max_pa" in c},
+        spectral_radius=result.spectral_radius, method=solver_info["method"], iterations=solver_info["iterations"],
+        timings_s=timings)
+
+
+__all__ = ["VERDICTS", "CycleEvaluator", "CycleMetrics", "EvaluatorOptions", "metrics_from_result"]
