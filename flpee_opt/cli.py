@@ -576,6 +576,25 @@ def calibrate(
 
 
 @app.command()
+def validate(
+    study: Path,
+    out: Annotated[Path, typer.Option(help="Result folder")] = Path("results/validation"),
+    params: ParamsOption = None,
+) -> None:
+    """Compare records of a running engine with the model (STUDY.yaml): the paper's indicators, overlays, report.
+    Exit code 0 when every indicator is within the study's tolerances, 1 otherwise, 2 for invalid input."""
+    opts = Options("flpee validate")
+    opts.input_file("STUDY", study, "a validation study (YAML)")
+    for overlay in params or []:
+        opts.input_file("--params", overlay, "a parameter overlay (YAML)")
+    opts.output_dir("--out", out)
+    opts.done()
+    from .validation.command import validate_command
+
+    raise typer.Exit(validate_command(str(study), str(out), [str(p) for p in params or []]))
+
+
+@app.command()
 def verify(
     case: Annotated[list[str] | None, typer.Option("--case", help="Run only these cases")] = None,
     json_path: Annotated[Path | None, typer.Option("--json", help="Write results as JSON")] = None,
