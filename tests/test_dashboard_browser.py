@@ -156,12 +156,21 @@ def test_dashboard_follows_a_growing_record(dashboard, records, tmp_path):
             assert set(by_rule) == {"noise", "nan", "timestamp"}, flags
 
             # a transform, applied to the view only and exported as a study's preprocess block
-            page.locator(".bk-input").nth(0)  # the page is interactive
             page.get_by_label("low-pass cutoff (Hz)").fill("5")
             page.get_by_role("button", name="apply to the view").click()
             _wait_text(page, "pre", r"lowpass:.*cutoff: 5")
             steps = _wait_text(page, "ul", r"lowpass")
             assert "drop_nan" in steps  # the NaN is masked for the filter, in the view only
+
+            # a new file is a new run: the page follows it, with its own metadata and samples
+            second = folder / "bench_run2.csv"
+            (folder / "bench_run2.yaml").write_text(
+                (folder / "bench_run.yaml").read_text().replace("record: calib_tus12a_run1", "record: second_run"))
+            second.write_bytes(b"".join(lines[:121]))
+            _wait_text(page, "table.run-meta", r"second_run")
+            _wait_text(page, ".live-status", r"samples: 120\b.*flags: 0")
+            page.get_by_role("combobox").first.select_option(label="calib_tus12a_run1 (bench_run.csv)")  # back
+            _wait_text(page, ".live-status", r"samples: 700\b.*flags: 3")
 
             page.wait_for_timeout(500)
             shot = tmp_path / "dashboard.png"
@@ -174,4 +183,6 @@ def test_dashboard_follows_a_growing_record(dashboard, records, tmp_path):
     assert external == []
     assert csv.read_bytes() == bytes(written)  # unchanged byte for byte: only the test wrote
     assert (folder / "bench_run.yaml").read_bytes() == yaml_before
-    assert sorted(p.name for p in folder.iterdir()) == ["bench_run.csv", "bench_run.yaml"]
+    assert second.read_bytes() == b"".join(lines[:121])
+    assert sorted(p.name for p in folder.iterdir()) == ["bench_run.csv", "bench_run.yaml", "bench_run2.csv",
+                                                        "bench_run2.yaml"]

@@ -215,6 +215,7 @@ class BenchPage:
         self.bench, self.doc = bench, doc
         self.current: str | None = None
         self.seen_version = -1
+        self.known_runs = 0
         self.run_version = -1
         self.steps: list[dict[str, Any]] = []
         self.figs: dict[str, Any] = {}
@@ -357,12 +358,13 @@ class BenchPage:
         if bench.version != self.seen_version:
             self.seen_version = bench.version
             options = [(k, f"{bench.runs[k].live.name} ({Path(k).name})") for k in keys]
-            if [o[0] for o in self.select.options] != [o[0] for o in options] if self.select.options else True:
+            if list(self.select.options) != options:
                 self.select.options = options
-            if keys and (self.current is None or (self.follow.active and self.current != keys[-1])):
-                target = keys[-1] if self.follow.active or self.current is None else self.current
-                self.select.value = target
-                self._switch(target)
+            grew = len(keys) > self.known_runs  # a new run appeared: follow it (unless unticked)
+            self.known_runs = len(keys)
+            if keys and (self.current is None or (grew and self.follow.active and self.current != keys[-1])):
+                self.select.value = keys[-1]
+                self._switch(keys[-1])
         stamp = time.strftime("%H:%M:%S", time.localtime(bench.last_poll)) if bench.last_poll else "-"
         self.header.text = (f'<h3 style="margin:4px 0">flpee dashboard <span style="font-weight:normal;font-size:13px">'
                             f'{_e(bench.folder)} - {len(keys)} run{"s" if len(keys) != 1 else ""} - polled {stamp}'
