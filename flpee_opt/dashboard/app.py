@@ -86,7 +86,7 @@ class Bench:
                 config, why = engine_config_for(live.meta, live.yaml_path)
                 try:
                     limits = channel_limits(live.meta, live.channels, config)
-                except (ValueError, Exception) as exc:  # noqa: BLE001 - shown in the page
+                except Exception as exc:  # noqa: BLE001 - shown in the page
                     run.setup_error = str(exc)
                     limits = {}
                 rate = live.meta.acquisition_rate
