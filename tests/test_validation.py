@@ -43,7 +43,7 @@ def test_position_indicators_of_a_sinusoid_plus_noise():
     and its noise averages to ~0.02 mm over 19 cycles: top/bottom/stroke within 0.1 mm."""
     f, amp, centre, sigma = 2.0, 0.05, 0.01, 3e-4
     t, y = _sinusoid(f, amp, centre, sigma)
-    mid, half = ind.mid_level(y)
+    mid, _ = ind.mid_level(y)
     bounds = ind.rising_crossings(t, y, hysteresis=4 * sigma, level=mid)
     # rising crossings of the centre level are at t = k / f (the sine starts rising through c at t = 0)
     assert len(bounds) == 19  # k = 1..19 (the one at t = 0 has no armed "below" before it)
@@ -283,3 +283,38 @@ def test_bad_records_get_the_loaders_errors(tmp_path):
     with pytest.raises(RecordError, match=r"run\.csv: channel 'lidar': 1 missing/NaN sample, first at row 51"):
         validate(_write_study(tmp_path, data))
     assert validate_command(str(tmp_path / "study.yaml"), str(tmp_path / "out")) == 2
+
+
+def test_params_overlay_validates_a_calibrated_model(tmp_path):
+    """--params: the dry-friction record against the model with the overlay dry_force = 1 N (its truth): the
+    flags of the nominal comparison disappear, every indicator within 3.5 combined standard errors."""
+    overlay = tmp_path / "calibrated.yaml"
+    overlay.write_text("parameters:\n  columns.main.friction.dry_force: 1 N\n")
+    result = validate(_study("validate_test_u_dry2"), base=DATA, params=[overlay])
+    rv = result.records[0]
+    assert rv.engine.param_value("columns.main.friction.dry_force") == pytest.approx(1.0)
+    for key, v in rv.indicators.items():
+        assert abs(v["error_over_std_error"]) < 3.5, (key, v)
+
+
+def test_cli_exit_codes(tmp_path):
+    from typer.testing import CliRunner
+
+    from flpee_opt.cli import app
+
+    runner = CliRunner()
+    data = _base_study()
+    data["plots"] = False
+    study = _write_study(tmp_path, data)
+    ok = runner.invoke(app, ["validate", str(study), "--out", str(tmp_path / "ok")])
+    assert ok.exit_code == 0, ok.output
+    assert (tmp_path / "ok" / "report.md").exists() and (tmp_path / "ok" / "validation.json").exists()
+    # a tolerance the noise alone exceeds (the nominal record's power is off by 0.6 %): exit code 1
+    data["tolerances"] = {"power": "0.1 %"}
+    tight = _write_study(tmp_path, data)
+    fail = runner.invoke(app, ["validate", str(tight), "--out", str(tmp_path / "tight")])
+    assert fail.exit_code == 1, fail.output
+    report = json.loads((tmp_path / "tight" / "validation.json").read_text())
+    assert report["records"]["validate_test_u_nominal"]["outside_tolerance"] == ["power.mean"]
+    bad = runner.invoke(app, ["validate", str(tmp_path / "missing.yaml"), "--out", str(tmp_path / "m")])
+    assert bad.exit_code == 2

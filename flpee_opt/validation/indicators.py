@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from itertools import pairwise
 
 import numpy as np
 
@@ -56,7 +57,7 @@ class Indicator:
 
     @property
     def n(self) -> int:
-        return int(len(self.per_cycle))
+        return len(self.per_cycle)
 
     def as_dict(self) -> dict:
         return {"value": self.value, "unit": self.unit, "n_cycles": self.n, "scatter": self.scatter,
@@ -140,7 +141,7 @@ def cycle_extrema(t: np.ndarray, y: np.ndarray, bounds: np.ndarray, extremum_win
     """Per-cycle maxima and minima (parabola vertices) between consecutive ``bounds``."""
     smooth = _moving_average(y)
     tops, bottoms = [], []
-    for a, b in zip(bounds[:-1], bounds[1:]):
+    for a, b in pairwise(bounds):
         idx = np.where((t >= a) & (t < b))[0]
         if len(idx) < 3:
             continue
@@ -155,7 +156,7 @@ def cycle_extrema(t: np.ndarray, y: np.ndarray, bounds: np.ndarray, extremum_win
 def cycle_means(t: np.ndarray, y: np.ndarray, bounds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(cycle mid-times, time averages of y over each cycle between consecutive ``bounds``)."""
     mids, means = [], []
-    for a, b in zip(bounds[:-1], bounds[1:]):
+    for a, b in pairwise(bounds):
         idx = np.where((t > a) & (t < b))[0]
         if len(idx) < 2:
             continue
@@ -237,6 +238,6 @@ def fold(t: np.ndarray, y: np.ndarray, bounds: np.ndarray, n_phase: int = 100
     """Cycles folded on their own period: (phase grid in [0, 1), array cycles x phase of y)."""
     phase = np.arange(n_phase) / n_phase
     rows = []
-    for a, b in zip(bounds[:-1], bounds[1:]):
+    for a, b in pairwise(bounds):
         rows.append(np.interp(a + phase * (b - a), t, y))
     return phase, np.array(rows).reshape(-1, n_phase)

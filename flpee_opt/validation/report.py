@@ -103,23 +103,23 @@ def markdown(result, data: dict[str, Any]) -> str:
     lines = [f"# Validation: {s.name}", ""]
     if s.description:
         lines += [s.description, ""]
-    lines += [f"Study `{result.path}`, engine `{s.engine}`.  Verdict: **{'PASS' if result.passed else 'FAIL'}** "
-              "(every indicator within the study's tolerance).", "",
-              "Errors are model - measured.  *scatter*: the measured engine's cycle-to-cycle standard deviation; "
-              "*z*: error / combined standard error of the two cycle means; **flag** when |z| > "
-              f"{s.analysis.uncertainty_factor:g} (the difference is not the noise); *in scatter*: |error| <= "
-              f"{s.analysis.scatter_factor:g} x scatter (the model lies inside the experiment's own spread).", ""]
+    lines += [(f"Study `{result.path}`, engine `{s.engine}`.  Verdict: **{'PASS' if result.passed else 'FAIL'}** "
+               "(every indicator within the study's tolerance)."), "",
+              ("Errors are model - measured.  *scatter*: the measured engine's cycle-to-cycle standard deviation; "
+               "*z*: error / combined standard error of the two cycle means; **flag** when |z| > "
+               f"{s.analysis.uncertainty_factor:g} (the difference is not the noise); *in scatter*: |error| <= "
+               f"{s.analysis.scatter_factor:g} x scatter (the model lies inside the experiment's own spread)."), ""]
     for rv in result.records:
         rj = data["records"][rv.name]
         lines += [f"## {rv.name}", "", f"`{rv.record.source}` ({rv.entry.prediction} prediction): {rv.message}", ""]
         if rv.record.meta.synthetic:
-            lines += ["*Synthetic record* (generated from a perturbed model with noise, offsets and the float "
-                      f"artefact; truth: `{rv.record.meta.synthetic.get('truth')}`).", ""]
+            lines += [("*Synthetic record* (generated from a perturbed model with noise, offsets and the float "
+                       f"artefact; truth: `{rv.record.meta.synthetic.get('truth')}`)."), ""]
         if rv.verdict != "compared":
             lines += [f"**{rv.verdict.replace('_', ' ').upper()}**: {rv.message}.  No indicators.", ""]
             continue
-        lines += ["| indicator | measured | scatter | model | error | rel. error | % dev. | z | flag | in scatter "
-                  "| tolerance | pass |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        lines += [("| indicator | measured | scatter | model | error | rel. error | % dev. | z | flag | in scatter "
+                   "| tolerance | pass |"), "|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for key, v in rv.indicators.items():
             u = v["unit"]
             flag = ("**" + v["direction"] + "**") if v["significant"] else ""

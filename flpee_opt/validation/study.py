@@ -486,5 +486,5 @@ def validate(study_or_path: str | Path | StudyModel, out_dir: str | Path | None 
     return result
 
 
-__all__ = ["ValidationStudyError", "RecordError", "ModelError", "validate", "load_study", "compare",
-           "parse_tolerance", "DEFAULT_TOLERANCES", "ValidationResult", "RecordValidation"]
+__all__ = ["DEFAULT_TOLERANCES", "ModelError", "RecordError", "RecordValidation", "ValidationResult",
+           "ValidationStudyError", "compare", "load_study", "parse_tolerance", "validate"]
