@@ -318,3 +318,23 @@ def test_cli_exit_codes(tmp_path):
     assert report["records"]["validate_test_u_nominal"]["outside_tolerance"] == ["power.mean"]
     bad = runner.invoke(app, ["validate", str(tmp_path / "missing.yaml"), "--out", str(tmp_path / "m")])
     assert bad.exit_code == 2
+
+
+@pytest.mark.slow
+def test_shipped_test_record_is_reproduced_by_the_generator(tmp_path):
+    """``python -m flpee_opt.validation.examples`` regenerates the shipped nominal test record: same instants and
+    samples to the CSV's 9 significant digits (1e-6 relative), same metadata apart from the date (~8 s)."""
+    import pandas as pd
+
+    from flpee_opt.validation.examples import make
+
+    (path,) = make(ROOT, ["validate_test_u_nominal"], out=tmp_path)
+    new, old = pd.read_csv(path), pd.read_csv(DATA / "validate_test_u_nominal.csv")
+    assert list(new.columns) == list(old.columns) and len(new) == len(old)
+    for col in old.columns:
+        assert np.allclose(new[col], old[col], rtol=1e-6, atol=1e-9 * max(1.0, float(np.abs(old[col]).max()))), col
+    meta_new, meta_old = (yaml.safe_load(p.with_suffix(".yaml").read_text())
+                          for p in (path, DATA / "validate_test_u_nominal.csv"))
+    meta_new.pop("date"), meta_old.pop("date")
+    meta_new.pop("engine"), meta_old.pop("engine")
+    assert meta_new == meta_old

@@ -108,7 +108,10 @@ def example_records(root: Path) -> list[ExampleRecord]:
     return out
 
 
-def make(root: Path, names: list[str] | None = None) -> list[Path]:
+def make(root: Path, names: list[str] | None = None, out: Path | None = None) -> list[Path]:
+    """Generate the records named ``names`` (default: all) from the engine files under ``root``; write them to
+    ``out/<folder>`` (default ``root``)."""
+    out = root if out is None else Path(out)
     paths = []
     for ex in example_records(root):
         if names and ex.spec.name not in names:
@@ -121,7 +124,7 @@ def make(root: Path, names: list[str] | None = None) -> list[Path]:
             meta.synthetic["start"] = "periodic cycle of the truth, 0.3 periods after its section"
         else:
             meta.synthetic["start"] = "the engine's initial state with the record's set:"
-        paths.append(write_record(t, cols, meta, root / ex.folder / f"{ex.spec.name}.csv"))
+        paths.append(write_record(t, cols, meta, out / ex.folder / f"{ex.spec.name}.csv"))
     return paths
 
 
