@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import errno
 import os
+import re
 import sys
 import traceback
 from pathlib import Path
@@ -166,8 +167,8 @@ def _report(exc: BaseException) -> int:
     from .simulate import SimulationError
 
     if isinstance(exc, SimulationError):
-        echo_error("simulation failed", f"{exc}\n  hint: try a smaller --output-step, or check the engine with "
-                   "'flpee check'; rerun with --debug for the details")
+        echo_error("simulation failed", f"{exc}\n  hint: check the engine's initial state and parameters "
+                   "('flpee check MODEL'); rerun with --debug for the details")
         return 1
     echo_error("internal error", f"{type(exc).__name__}: {exc}\n  this is a bug or an input the checks missed: "
                "please report it with the command line; rerun with --debug for the traceback")
@@ -211,6 +212,45 @@ def check_model_inputs(opts: Options, model: Path | None, params: list[Path] | N
         opts.input_file("--params", overlay, "a parameter overlay (YAML)")
 
 
+MAX_SAMPLES = 2e7  # output samples of one simulation (a time series of ~10 outputs: a few GB beyond)
+
+
+def default_out(name: str, suffix: str = "") -> Path:
+    """``results/<engine name><suffix>``, the name made safe as one folder name (no '/', no '..')."""
+    safe = re.sub(r"[^\w.+-]+", "_", name).strip("._") or "engine"
+    return Path("results") / f"{safe}{suffix}"
+
+
+def _overlay_problems(path: Path) -> list[tuple[str, str, Any]]:
+    """A ``--params`` overlay maps parameter paths to values; a list (a whole engine file given as overlay, a
+    list of columns ...) would replace a section of the engine silently."""
+    import yaml
+
+    try:
+        data = yaml.safe_load(path.read_text())
+    except (OSError, UnicodeDecodeError, yaml.YAMLError):
+        return []  # reported with the file's name by config.load_model
+    if not isinstance(data, dict):
+        return []
+    data = data.get("parameters", data) if isinstance(data.get("parameters", data), dict) else data
+    lists: list[str] = []
+
+    def walk(node: dict, prefix: str) -> None:
+        for key, value in node.items():
+            full = f"{prefix}.{key}" if prefix else str(key)
+            if isinstance(value, dict):
+                walk(value, full)
+            elif isinstance(value, list):
+                lists.append(full)
+
+    walk(data, "")
+    if not lists:
+        return []
+    message = (f"{', '.join(lists)}: {'lists' if len(lists) > 1 else 'a list'}, not parameter values (an overlay "
+               "maps parameter paths to values, like the calibrated.yaml of 'flpee calibrate'; an engine file?)")
+    return [("--params", message, path)]
+
+
 def load_engine(model: Path, sets: list[str] | None = None, params: list[Path] | None = None):
     """Load, validate and build an engine; errors are :class:`InputError`/``ModelError`` (exit code 2)."""
     from .config import load_model
@@ -220,6 +260,9 @@ def load_engine(model: Path, sets: list[str] | None = None, params: list[Path] |
     check_model_inputs(opts, model, params)
     if opts.problems:
         raise InputError(opts.problems, "invalid input files")
+    problems = [p for overlay in params or [] for p in _overlay_problems(Path(overlay))]
+    if problems:
+        raise InputError(problems, "invalid parameter overlay")
     config = load_model(model, sets or [], params or [])
     return config, build_engine(config)
 
@@ -275,10 +318,16 @@ def simulate(
     opts.done()
     config, engine = load_engine(model, set_, params)
     horizon = t_end if t_end is not None else None if until_periodic else config.simulation.t_end
+    step = output_step if output_step is not None else config.simulation.output_step
     if output_step is not None and horizon is not None and output_step > horizon:
         raise InputError([("--output-step", f"must not exceed the simulated time {horizon:g} s", output_step)],
                          "invalid options of flpee simulate")
-    folder = ResultFolder(out or Path("results") / config.name, echo=_note)
+    if horizon is not None and horizon / step > MAX_SAMPLES:
+        name, value = ("--output-step", output_step) if output_step is not None else ("--t-end", horizon)
+        message = (f"{horizon:g} s at an output step of {step:g} s are {horizon / step:.3g} samples, more than "
+                   f"{MAX_SAMPLES:.0e}: give a larger --output-step or a shorter --t-end")
+        raise InputError([(name, message, value)], "invalid options of flpee simulate")
+    folder = ResultFolder(out or default_out(config.name), echo=_note)
     sim = Simulator(engine)
 
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
@@ -384,6 +433,7 @@ def _print_summary(summary: dict, out_dir: Path) -> None:
 
 SCHEMES = ("radau", "legendre")
 MAX_DEGREE = 9  # CasADi's collocation points exist for degrees 1 to 9
+MAX_INTERVALS = 10000
 
 
 @app.command()
@@ -410,7 +460,8 @@ def pss(
     opts = Options("flpee pss")
     check_model_inputs(opts, model, params)
     scheme = opts.choice("--scheme", scheme, SCHEMES)
-    opts.integer("--intervals", intervals, ge=1, le=100000)
+    opts.integer("--intervals", intervals, ge=1, le=MAX_INTERVALS,
+                 why="memory grows with the mesh, ~0.3 GB at 2000 intervals")
     opts.integer("--degree", degree, ge=1, le=MAX_DEGREE, why="degrees of CasADi's collocation points")
     opts.output_dir("--out", out)
     if sweep is not None:
@@ -418,7 +469,7 @@ def pss(
     opts.done()
     config, engine = load_engine(model, set_, params)
     spec = parse_sweep(engine, sweep) if sweep is not None else None
-    folder = ResultFolder(out or Path("results") / f"{config.name}_pss", echo=_note)
+    folder = ResultFolder(out or default_out(config.name, "_pss"), echo=_note)
     options = PSSOptions(n_intervals=intervals, degree=degree, scheme=scheme, floquet=floquet,
                          shooting_check=shooting_check, verbose=verbose)
     if spec is not None:
@@ -589,9 +640,15 @@ def validate(
         opts.input_file("--params", overlay, "a parameter overlay (YAML)")
     opts.output_dir("--out", out)
     opts.done()
+    from .results import ResultFolder
     from .validation.command import validate_command
 
-    raise typer.Exit(validate_command(str(study), str(out), [str(p) for p in params or []]))
+    folder = ResultFolder(out, echo=_note)
+    with folder:  # the report is written into the staging folder (results.prepare_dir), then moved into place
+        code = validate_command(str(study), str(out), [str(p) for p in params or []])
+        if code != 2 and any(folder.path.iterdir()):
+            folder.commit()
+    raise typer.Exit(code)
 
 
 @app.command()

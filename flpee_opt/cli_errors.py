@@ -31,8 +31,10 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-#: Result-file names that a folder given as ``--out`` may hold for flpee to replace it (an earlier run's files).
-RESULT_MARKERS = ("summary.json", "run.json", "calibration.json")
+#: A folder given as ``--out`` is an earlier result (which flpee may replace) when it holds one of these files and
+#: only files with the suffixes below (no sub-folders).  Commands that write other kinds of files add them here.
+RESULT_MARKERS = ("summary.json", "run.json", "calibration.json", "validation.json")
+RESULT_SUFFIXES = (".json", ".csv", ".png", ".yaml", ".md")
 
 
 class InputError(ValueError):
@@ -68,7 +70,8 @@ class _NoValue:
         return "<no value>"
 
 
-_NO_VALUE = _NoValue()
+NO_VALUE = _NoValue()  #: the value of a problem that has none to show
+_NO_VALUE = NO_VALUE
 
 
 def _show(value: Any) -> str:

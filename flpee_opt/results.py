@@ -32,7 +32,7 @@ import numpy as np
 import yaml
 
 from . import __version__
-from .cli_errors import RESULT_MARKERS, InputError, output_dir_problem
+from .cli_errors import RESULT_MARKERS, RESULT_SUFFIXES, InputError, output_dir_problem
 from .model import Engine
 
 
@@ -165,8 +165,8 @@ def _describe(folder: Path) -> str:
         what = f"{command} {rest}".strip() + (f" of {meta['date_utc']}" if meta.get("date_utc") else "") + "; "
     except (OSError, ValueError, AttributeError):
         pass
-    if not (folder / "summary.json").exists() and not (folder / "calibration.json").exists():
-        what += "incomplete; "
+    if not any((folder / name).exists() for name in RESULT_MARKERS if name != "run.json"):
+        what += "incomplete; "  # written by a version before the staging folders, or by hand
     shown = ", ".join(files[:6]) + (", ..." if len(files) > 6 else "")
     return f"{what}{len(files)} file{'s' if len(files) != 1 else ''}: {shown}"
 
@@ -209,7 +209,7 @@ class ResultFolder:
             return None
         names = [p.name for p in entries]
         foreign = [p.name + ("/" if p.is_dir() else "") for p in entries
-                   if p.is_dir() or p.suffix.lower() not in (".json", ".csv", ".png", ".yaml")
+                   if p.is_dir() or p.suffix.lower() not in RESULT_SUFFIXES
                    and not (p.name.startswith(".") and ".tmp-" in p.name)]
         if foreign or not any(name in RESULT_MARKERS for name in names):
             shown = ", ".join(sorted(foreign or names)[:5])

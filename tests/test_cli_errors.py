@@ -7,6 +7,7 @@ command or an option is added (see ``COMMANDS`` at the end: a command without a 
 
 from __future__ import annotations
 
+import importlib
 import re
 import shutil
 from pathlib import Path
@@ -138,6 +139,25 @@ def test_bad_params_overlay(tmp_path, kind):
         names(text, "--params:")
 
 
+def test_engine_file_given_as_params_overlay():
+    """A whole engine file as --params would silently replace the engine's columns, chambers and valves."""
+    text = flpee("check", TUS2, "--params", U_ENGINE)
+    names(text, "--params", "columns, chambers, valves: lists, not parameter values", "u_engine.yaml")
+
+
+def test_default_result_folder_stays_under_results(tmp_path, monkeypatch):
+    """An engine named '../../x' writes to results/x, not two folders up."""
+    raw = yaml.safe_load(TUS2.read_text())
+    raw["name"] = "../../escaped"
+    (tmp_path / "work").mkdir()
+    path = tmp_path / "work" / "engine.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    monkeypatch.chdir(tmp_path / "work")
+    flpee("simulate", path, "--t-end", "0.01", "--no-plots", "-q", code=0)
+    assert (tmp_path / "work" / "results" / "escaped" / "summary.json").exists()
+    assert not (tmp_path / "escaped").exists()
+
+
 def test_params_overlay_with_an_unknown_path(tmp_path):
     overlay = tmp_path / "overlay.yaml"
     overlay.write_text("parameters:\n  columns.u.friction.dry_forse: 1 N\n")
@@ -197,6 +217,8 @@ def test_engine_file_errors_keep_their_format(tmp_path):
     (["--until-periodic", "--tolerance", "-1e-5"], ["--tolerance", "must be > 0"]),
     (["--until-periodic", "--max-cycles", "1"], ["--max-cycles", "must be >= 2", "(got 1)"]),
     (["--until-periodic", "--max-cycles", "2.5"], ["--max-cycles"]),
+    (["--t-end", "100", "--output-step", "1e-6"], ["--output-step", "1e+08 samples", "larger --output-step"]),
+    (["--t-end", "1e7"], ["--t-end", "samples", "shorter --t-end"]),
     (["--t-end", "1", "--until-periodic"], ["--t-end and --until-periodic", "give one of them, not both"]),
     (["--tolerance", "1e-5"], ["--tolerance", "only applies with --until-periodic"]),
     (["--max-cycles", "10"], ["--max-cycles", "only applies with --until-periodic"]),
@@ -274,7 +296,8 @@ def test_verify_several_unknown_cases_and_a_known_one():
 # pss: ranges, allowed values, sweep syntax and sweep values against the engine
 # --------------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("args, fragments", [
-    (["--intervals", "0"], ["--intervals", "must be between 1 and 100000", "(got 0)"]),
+    (["--intervals", "0"], ["--intervals", "must be between 1 and 10000", "(got 0)"]),
+    (["--intervals", "100000"], ["--intervals", "must be between 1 and 10000", "memory", "(got 100000)"]),
     (["--intervals", "-5"], ["--intervals", "(got -5)"]),
     (["--intervals", "ten"], ["--intervals", "(got 'ten')"]),
     (["--degree", "abc"], ["--degree", "(got 'abc')"]),
@@ -371,6 +394,37 @@ def test_calibrate_out_is_a_file(tmp_path):
 
 
 # --------------------------------------------------------------------------------------------------
+# validate: study files, overlays, result folder
+# --------------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("kind", ["missing", "folder", "binary", "not_yaml", "list", "empty"])
+def test_validate_bad_study_file(tmp_path, kind):
+    path, why = _bad_file(tmp_path, kind)
+    text = flpee("validate", path, "--out", tmp_path / "out")
+    names(text, why, path.name)
+    assert not (tmp_path / "out").exists()
+
+
+def test_validate_bad_params_and_out(tmp_path):
+    study = ROOT / "studies" / "validate_u.yaml"
+    names(flpee("validate", study, "--params", tmp_path / "none.yaml", "--out", tmp_path / "o"), "--params",
+          "no such file")
+    (tmp_path / "o").write_text("x")
+    names(flpee("validate", study, "--out", tmp_path / "o"), "--out", "is an existing file")
+
+
+def test_validate_study_with_an_unknown_key(tmp_path):
+    raw = yaml.safe_load((ROOT / "studies" / "validate_u.yaml").read_text())
+    raw["engine"] = str(U_ENGINE)
+    raw["records"] = [{**raw["records"][0], "file": str(ROOT / "studies" / raw["records"][0]["file"])}]
+    raw["tolerances"]["frequenzy"] = "2 %"
+    study = tmp_path / "study.yaml"
+    study.write_text(yaml.safe_dump(raw))
+    text = flpee("validate", study, "--out", tmp_path / "out")
+    names(text, "frequenzy")
+    assert not (tmp_path / "out").exists()
+
+
+# --------------------------------------------------------------------------------------------------
 # dashboard (its checks live in flpee_opt.dashboard.command; every case fails before a server starts)
 # --------------------------------------------------------------------------------------------------
 def _free_port() -> int:
@@ -413,7 +467,7 @@ def test_run_that_does_not_become_periodic_is_exit_1_with_status_and_hint(tmp_pa
 
 
 def test_unexpected_error_is_reported_without_traceback(tmp_path, monkeypatch):
-    from flpee_opt import model
+    model = importlib.import_module("flpee_opt.model")
 
     def broken(*args, **kwargs):
         raise ZeroDivisionError("an error nobody planned for")
@@ -426,7 +480,7 @@ def test_unexpected_error_is_reported_without_traceback(tmp_path, monkeypatch):
 
 
 def test_simulation_error_is_exit_1_with_a_hint(monkeypatch):
-    from flpee_opt import simulate
+    simulate = importlib.import_module("flpee_opt.simulate")  # the package's 'simulate' is the API function
 
     def failing(self, *args, **kwargs):
         raise simulate.SimulationError("CVODES failed at t = 0.01 s: CV_CONV_FAILURE")
@@ -445,7 +499,7 @@ def test_error_values_are_shown_like_engine_errors():
 # --------------------------------------------------------------------------------------------------
 # every command has a case here
 # --------------------------------------------------------------------------------------------------
-COVERED = {"check", "simulate", "pss", "calibrate", "verify", "dashboard"}
+COVERED = {"check", "simulate", "pss", "calibrate", "verify", "dashboard", "validate"}
 
 
 def test_every_command_is_covered_by_the_battery():

@@ -8,6 +8,7 @@ from outside.  Each run is a real ``python -m flpee_opt.cli`` process of the sma
 
 from __future__ import annotations
 
+import importlib
 import json
 import os
 import signal
@@ -129,7 +130,7 @@ def test_error_while_writing_leaves_the_earlier_result(tmp_path, monkeypatch):
 
 
 def test_ctrl_c_leaves_no_folder(tmp_path, monkeypatch):
-    from flpee_opt import simulate
+    simulate = importlib.import_module("flpee_opt.simulate")  # the package's 'simulate' is the API function
 
     def interrupted(self, *args, **kwargs):
         raise KeyboardInterrupt
