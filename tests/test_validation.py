@@ -266,6 +266,10 @@ def test_bad_study_errors_name_the_field_the_value_and_what_is_allowed(tmp_path)
     data["channels"] = {"lidr": {}}
     with pytest.raises(ValidationStudyError, match=r"lidr.*its channels"):
         validate(_write_study(tmp_path, data))
+    data = _base_study()
+    data["records"][0]["window"] = ["3 s", "1 s"]
+    with pytest.raises(ValidationStudyError, match=r"records\.validate_test_u_nominal\.window: \[3, 1\] s must be an interval"):
+        validate(_write_study(tmp_path, data))
     assert validate_command(str(_write_study(tmp_path, {"name": "x"})), str(tmp_path / "out")) == 2
 
 

@@ -41,6 +41,7 @@ def _label(unit: str) -> tuple[str, float]:
 def record_json(rv) -> dict[str, Any]:
     out: dict[str, Any] = {"verdict": rv.verdict, "message": rv.message, "passed": rv.passed,
                            "source": rv.record.source, "prediction": rv.entry.prediction,
+                           "record_engine": str(rv.record.engine_path) if rv.record.engine_path else None,
                            "window_s": list(rv.window), "rise_window_s": list(rv.rise_window) if rv.rise_window else None,
                            "set": {k: v for k, v in rv.record.overrides()},
                            "channels": {c.name: {"measures": c.resolved.output, "gauge": c.resolved.gauge,

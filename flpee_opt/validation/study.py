@@ -336,11 +336,19 @@ def validate_record(study: StudyModel, base: Path, entry: RecordEntry, params: l
     window = (float(t[0]), float(t[-1]))
     if entry.window is not None:
         window = tuple(_time(v, f"records.{name}.window") for v in entry.window)
+    for label, win in (("window", window),):
+        if not (win[0] < win[1] and win[0] < t[-1] and win[1] > t[0]):
+            raise ValidationStudyError(f"records.{name}.{label}: [{win[0]:g}, {win[1]:g}] s must be an interval "
+                                       f"(start < end) that overlaps the record's span [{t[0]:.4g}, {t[-1]:.4g}] s")
     rise = None
     if entry.prediction == "transient":
         rise = (float(t[0]), float(t[0] + 0.5 * (t[-1] - t[0])))
         if entry.rise_window is not None:
             rise = tuple(_time(v, f"records.{name}.rise_window") for v in entry.rise_window)
+            if not (rise[0] < rise[1] and rise[0] < t[-1] and rise[1] > t[0]):
+                raise ValidationStudyError(f"records.{name}.rise_window: [{rise[0]:g}, {rise[1]:g}] s must be an "
+                                           f"interval (start < end) that overlaps the record's span "
+                                           f"[{t[0]:.4g}, {t[-1]:.4g}] s")
     result = RecordValidation(name, entry, rec, engine, "compared", "", chans, window, rise, measured=measured,
                               timings=timings)
     an = study.analysis
