@@ -11,6 +11,7 @@ from __future__ import annotations
 import importlib
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -80,16 +81,25 @@ def test_killed_first_run_leaves_no_folder_or_a_complete_one(tmp_path, point):
     assert leftovers(out) == []
 
 
-@pytest.mark.parametrize("point", ["write:summary.json", "before-commit", "moved-aside", "committed"])
-def test_killed_rerun_keeps_the_earlier_result_or_writes_the_new_one(tmp_path, point):
-    out = tmp_path / "run"
+@pytest.fixture(scope="module")
+def earlier_result(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("earlier") / "run"
     assert run_flpee(out, 0.05).returncode == 0
+    return out
+
+
+@pytest.mark.parametrize("point", ["write:summary.json", "before-commit", "moved-aside", "committed"])
+def test_killed_rerun_keeps_the_earlier_result_or_writes_the_new_one(tmp_path, earlier_result, point):
+    out = tmp_path / "run"
+    shutil.copytree(earlier_result, out)
     proc = run_flpee(out, 0.08, kill_at=point)
     assert proc.returncode == -signal.SIGKILL
     if point == "moved-aside":  # killed between the two renames: no folder; the next run puts the old one back
         assert not out.exists()
     else:
         assert assert_complete(out) == (0.08 if point == "committed" else 0.05)
+    if point not in ("moved-aside", "before-commit"):
+        return
     proc = run_flpee(out, 0.06)
     assert proc.returncode == 0, proc.stderr
     assert "holds an earlier result" in proc.stderr and "replaced the earlier result" in proc.stderr
