@@ -230,6 +230,21 @@ class Options:
         self.problem(name, f"unknown value (allowed: {', '.join(allowed)})", value)
         return value
 
+    def quantity(self, name: str, value: str | float | None, dimension: str, **bounds: float) -> Any:
+        """A number with a unit (``"250 degC"``) of ``dimension`` (a key of ``flpee_opt.units.SI_UNITS``),
+        returned in SI; ``bounds`` (``gt``, ``ge``, ``lt``, ``le``) in SI."""
+        from .units import UnitError, to_si
+
+        if value is None:
+            return None
+        try:
+            si = to_si(value, dimension)
+        except UnitError as exc:
+            self.problem(name, str(exc), value)
+            return value
+        self.number(name, si, **bounds)
+        return si
+
     def input_file(self, name: str, path: Path | None, what: str = "a file") -> Path | None:
         if path is not None:
             message = input_file_problem(Path(path), what)

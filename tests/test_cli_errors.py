@@ -490,6 +490,47 @@ def test_simulation_error_is_exit_1_with_a_hint(monkeypatch):
     names(text, "simulation failed", "CV_CONV_FAILURE", "hint:")
 
 
+def test_pss_solver_failure_is_exit_1_with_status_and_hint(tmp_path, monkeypatch):
+    """A collocation that fails: exit code 1, the solver's status, a hint, and the run recorded in summary.json."""
+    from types import SimpleNamespace
+
+    pss = importlib.import_module("flpee_opt.periodic.pss")
+
+    def failed(engine, options=None, **kwargs):
+        summary = {"model": engine.config.name, "status": "failed", "converged": False,
+                   "message": "collocation failed", "solver": {"status": "Maximum_Iterations_Exceeded"}}
+        return SimpleNamespace(verdict="failed", message="collocation failed", converged=False, cycle=None,
+                               p=engine.p_values, summary=lambda: summary)
+
+    monkeypatch.setattr(pss, "periodic_steady_state", failed)
+    text = flpee("pss", TUS2, "--out", tmp_path / "out", code=1)
+    names(text, "failed: collocation failed", "(status: Maximum_Iterations_Exceeded)", "hint:")
+    assert (tmp_path / "out" / "summary.json").exists()
+
+
+def test_options_helpers_for_other_commands():
+    """The checks that command modules reuse (flpee_opt.cli_errors)."""
+    from flpee_opt.cli_errors import InputError, Options, number_problem
+
+    assert number_problem(3, ge=1, le=9) is None
+    assert number_problem(float("nan"), gt=0) == "must be a finite number"
+    assert number_problem(0, gt=0) == "must be > 0"
+    assert number_problem(True) == "must be a number"
+    opts = Options("flpee demo")
+    assert opts.choice("--mode", "FAST", ["fast", "slow"]) == "fast"
+    opts.choice("--mode", "quick", ["fast", "slow"])
+    opts.quantity("--temperature", "300 kg", "temperature")
+    assert opts.quantity("--temperature", "27 degC", "temperature") == pytest.approx(300.15)
+    opts.conflict(True, "--a", "--b")
+    with pytest.raises(InputError) as info:
+        opts.done()
+    assert str(info.value).splitlines() == [
+        "invalid options of flpee demo:",
+        "  - --mode: unknown value (allowed: fast, slow) (got 'quick')",
+        "  - --temperature: '300 kg' is not a temperature (expected units convertible to 'K') (got '300 kg')",
+        "  - --a and --b: contradict each other: give one of them, not both"]
+
+
 def test_error_values_are_shown_like_engine_errors():
     """'  - NAME: message (got VALUE)', the format of flpee_opt.config's errors."""
     text = flpee("pss", U_ENGINE, "--degree", "42")
