@@ -1,4 +1,5 @@
-"""Command-line interface: ``flpee check``, ``simulate``, ``pss``, ``verify``, ``calibrate``.
+"""Command-line interface: ``flpee check``, ``simulate``, ``pss``, ``calibrate``, ``validate``, ``verify`` and the
+commands registered by other modules (``dashboard``).
 
 Every command checks its options at the boundary (:mod:`flpee_opt.cli_errors`): a bad option, path or input
 file ends with exit code 2 and an error that names it, the value and what is allowed; a failed run with exit
@@ -6,13 +7,15 @@ code 1, the solver's status and a hint; no Python traceback reaches the user for
 (``flpee --debug ...`` or ``FLPEE_DEBUG=1`` shows it).  Result folders are written crash-safely
 (:class:`flpee_opt.results.ResultFolder`).
 
-Commands of other modules register themselves with one small block at the end of this file, e.g.::
+A command of another module registers itself with one small block at the end of this file::
 
-    from .validation.cli import register as _register_validate
-    _register_validate(app)            # def register(app: typer.Typer) -> None: app.command("validate")(...)
+    from .dashboard.cli import register as _register_dashboard
+    _register_dashboard(app)           # def register(app: typer.Typer) -> None: app.command("dashboard")(...)
 
 The group class below gives such commands the same error handling without further code; they check their
-options with :class:`flpee_opt.cli_errors.Options` and load engines with :func:`load_engine`.
+options with :class:`flpee_opt.cli_errors.Options`, load engines with :func:`load_engine` and write result
+folders with :class:`flpee_opt.results.ResultFolder`.  Add bad-input cases for a new command to
+``tests/test_cli_errors.py`` (its last test lists the commands covered).
 """
 
 from __future__ import annotations
@@ -685,7 +688,7 @@ def verify(
 # --------------------------------------------------------------------------------------------------
 # commands of other modules register here (one small block each)
 # --------------------------------------------------------------------------------------------------
-from .dashboard.cli import register as _register_dashboard  # noqa: E402
+from .dashboard.cli import register as _register_dashboard
 
 _register_dashboard(app)  # flpee dashboard [RECORDS_DIR] [--port P] [--engine MODEL] [--replay RECORD]
 
