@@ -328,7 +328,7 @@ class BenchPage:
         x_range = None
         children = []
         for i, (name, ch) in enumerate(run.live.meta.channels.items()):
-            src = {"raw": ColumnDataSource({"t": [], "y": []}, name=f"raw_{name}"),
+            src = {"raw": ColumnDataSource({"t": [], "y": [], "row": [], "reading": []}, name=f"raw_{name}"),
                    "view": ColumnDataSource({"t": [], "y": []}, name=f"view_{name}"),
                    "model": ColumnDataSource({"t": [], "y": []}, name=f"model_{name}"),
                    "flags": ColumnDataSource({"t0": [], "t1": []}, name=f"flags_{name}")}
@@ -338,12 +338,17 @@ class BenchPage:
                          y_axis_label=ch.unit, tools="pan,xwheel_zoom,box_zoom,reset,save", name=f"fig_{name}", **kw)
             x_range = fig.x_range
             fig.vstrip(x0="t0", x1="t1", source=src["flags"], fill_color="#ff0000", fill_alpha=0.18, line_alpha=0)
-            fig.line("t", "y", source=src["raw"], color="#999999", line_width=1, alpha=0.6, legend_label="raw")
+            raw_line = fig.line("t", "y", source=src["raw"], color="#999999", line_width=1, alpha=0.6,
+                                legend_label="raw")
             fig.line("t", "y", source=src["view"], color=COLOURS[i % len(COLOURS)], line_width=1.6,
                      legend_label="experiment (view)")
             fig.line("t", "y", source=src["model"], color="black", line_dash="dashed", line_width=1.4,
                      legend_label="model cycle")
-            fig.add_tools(HoverTool(tooltips=[("t", "@t{0.000} s"), (ch.unit, "@y")], mode="vline"))
+            cal = ch.calibration
+            fig.add_tools(HoverTool(renderers=[raw_line], mode="vline", tooltips=[
+                ("CSV line", "@row"), ("t", "@t{0.0000} s"), ("reading", f"@reading {ch.unit}"),
+                ("calibrated", f"@y {ch.unit} (gain {cal.gain:g}, offset {cal.offset})"),
+                ("sensor", ch.sensor or "-"), ("noise", str(ch.noise))]))
             legend = fig.legend[0]
             legend.orientation, legend.label_text_font_size = "horizontal", "9px"
             legend.padding, legend.margin, legend.spacing = 2, 0, 12
@@ -411,7 +416,8 @@ class BenchPage:
                 continue
             y = sc.to_unit(raw_v[name])
             sl = _thin(len(t_all))
-            src["raw"].data = {"t": t_all[sl], "y": y[sl]}
+            rows = np.arange(2, len(t_all) + 2)  # CSV line of each sample (line 1: the header)
+            src["raw"].data = {"t": t_all[sl], "y": y[sl], "row": rows[sl], "reading": live.reading(name)[sl]}
             if rec is not None and name in rec.values:
                 vy = sc.to_unit(rec.values[name])
                 vy = np.where(rec.mask[name], vy, np.nan)
