@@ -9,18 +9,18 @@ The public API (see the README's "Python API" section)::
 
 __version__ = "0.1.0"
 
-from .api import calibrate, load_engine, simulate, solve_cycle, sweep, verify  # noqa: E402
-from .config import ModelError  # noqa: E402
-from .design import (  # noqa: E402
+from .api import calibrate, load_engine, simulate, solve_cycle, sweep, verify
+from .config import ModelError
+from .design import (
     CycleEvaluator,
     CycleMetrics,
     DesignError,
     DesignSpace,
     EvaluatorOptions,
 )
-from .model import Engine  # noqa: E402
-from .periodic.pss import PeriodicSolver, PSSOptions, PSSResult  # noqa: E402
-from .simulate import SimulationError, SimulationResult, Simulator  # noqa: E402
+from .model import Engine
+from .periodic.pss import PeriodicSolver, PSSOptions, PSSResult
+from .simulate import SimulationError, SimulationResult, Simulator
 
 __all__ = [
     "CycleEvaluator", "CycleMetrics", "DesignError", "DesignSpace", "Engine", "EvaluatorOptions", "ModelError",

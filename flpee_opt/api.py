@@ -36,7 +36,7 @@ from .simulate import SimulationResult, Simulator
 from .units import to_si
 
 
-def load_engine(path: str | Path, set: dict[str, Any] | list[str] | None = None,  # noqa: A002 - the CLI's --set
+def load_engine(path: str | Path, set: dict[str, Any] | list[str] | None = None,
                 params: str | Path | Sequence[str | Path] | None = None) -> Engine:
     """Read, validate and assemble an engine file.
 
@@ -91,7 +91,7 @@ def sweep(engine: Engine | str | Path, path: str, values: Sequence[float | str] 
     return pss_sweep(engine, spec, options, progress=progress)
 
 
-def verify(cases: Sequence[str] | None = None, set: dict[str, Any] | list[str] | None = None):  # noqa: A002
+def verify(cases: Sequence[str] | None = None, set: dict[str, Any] | list[str] | None = None):
     """Run verification cases (all by default; names as ``flpee verify --case``) and return their
     :class:`~flpee_opt.verification.CaseResult` (``.passed``, ``.checks`` with model, reference, error, tolerance)."""
     from . import verification

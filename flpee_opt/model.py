@@ -70,6 +70,51 @@ class RootInfo:
     threshold: int = 0  # 0: cracking (lift 0), 1: fully open (lift 1)
 
 
+@dataclass(frozen=True)
+class ModeLayout:
+    """Named slices of the mode vector ``u`` (one definition for model, simulator and periodic solver):
+
+    ``u = [valve_open (controlled valves) | direction (dry friction, per column) | stuck (per column) |
+    check_regime (check valves: -1 smoothed law, 0 shut, 1 opening, 2 fully open)]``.
+    """
+
+    n_valves: int
+    n_columns: int
+    n_checks: int
+
+    @property
+    def size(self) -> int:
+        return self.n_valves + 2 * self.n_columns + self.n_checks
+
+    @property
+    def valve_open(self) -> slice:
+        return slice(0, self.n_valves)
+
+    @property
+    def direction(self) -> slice:
+        return slice(self.n_valves, self.n_valves + self.n_columns)
+
+    @property
+    def stuck(self) -> slice:
+        return slice(self.n_valves + self.n_columns, self.n_valves + 2 * self.n_columns)
+
+    @property
+    def check_regime(self) -> slice:
+        return slice(self.n_valves + 2 * self.n_columns, self.size)
+
+    def direction_of(self, column: int) -> int:
+        """Index of the dry-friction direction of ``column``."""
+        return self.n_valves + column
+
+    def stuck_of(self, column: int) -> int:
+        """Index of the stuck flag of ``column``."""
+        return self.n_valves + self.n_columns + column
+
+    def check_of(self, valve: int) -> int:
+        """Index of the regime of check valve ``valve`` (its index among the check valves)."""
+        return self.n_valves + 2 * self.n_columns + valve
+
+
 @dataclass
 class Engine:
     config: EngineModel
@@ -125,26 +170,28 @@ class Engine:
     def output_index(self, name: str) -> int:
         return [s.name for s in self.output_signals].index(name)
 
+    @property
+    def layout(self) -> ModeLayout:
+        """The slices of the mode vector (:class:`ModeLayout`)."""
+        nv, nc = len(self.controlled_valves), len(self.config.columns)
+        return ModeLayout(nv, nc, len(self.modes) - nv - 2 * nc)
+
     def default_modes(self) -> np.ndarray:
         """Initial discrete modes: valves as ``initially_open``, dry friction opposing the initial velocity."""
-        u = np.zeros(len(self.modes))
-        for k, valve in enumerate(self.controlled_valves):
-            u[k] = 1.0 if valve.initially_open else 0.0
-        nv = len(self.controlled_valves)
-        for c, column in enumerate(self.config.columns):
-            u[nv + c] = 1.0 if column.initial.velocity >= 0 else -1.0
-        nc = len(self.config.columns)
-        u[nv + 2 * nc:] = -1.0  # check valves: smoothed law until the simulator knows their regime
+        layout = self.layout
+        u = np.zeros(layout.size)
+        u[layout.valve_open] = [1.0 if valve.initially_open else 0.0 for valve in self.controlled_valves]
+        u[layout.direction] = [1.0 if column.initial.velocity >= 0 else -1.0 for column in self.config.columns]
+        u[layout.check_regime] = -1.0  # check valves: smoothed law until the simulator knows their regime
         return u
 
     def smooth_modes(self, x: ca.SX, p: ca.SX, valve_open: ca.SX) -> ca.SX:
         """Modes for a smooth formulation: dry-friction direction = smoothed sign of the velocity."""
-        nc = len(self.config.columns)
+        layout = self.layout
         width = self.p[self.param_index("smoothing.velocity_width")] / self.p[self.param_index("smoothing.sharpness")]
         width = ca.substitute(width, self.p, p)
-        dirs = [smooth_sign(x[2 * c + 1] * self.x_scale[2 * c + 1], width) for c in range(nc)]
-        n_checks = len(self.modes) - len(self.controlled_valves) - 2 * nc
-        return ca.vertcat(valve_open, *dirs, ca.DM.zeros(nc), -ca.DM.ones(n_checks))
+        dirs = [smooth_sign(x[2 * c + 1] * self.x_scale[2 * c + 1], width) for c in range(layout.n_columns)]
+        return ca.vertcat(valve_open, *dirs, ca.DM.zeros(layout.n_columns), -ca.DM.ones(layout.n_checks))
 
 
 def _state_scales(model: EngineModel) -> list[tuple[Signal, float]]:

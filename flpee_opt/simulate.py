@@ -179,8 +179,8 @@ class Simulator:
         self.root_info = engine.root_info
         self._drive_idx = [engine.output_index(f"{c.name}.F_drive") for c in engine.config.columns]
         self._valves = engine.controlled_valves
-        self._nv = len(self._valves)
-        self._nc = len(engine.config.columns)
+        self._layout = engine.layout
+        self._nc = self._layout.n_columns
         self._section_branch = engine.config.poincare_branch
         self._section_kind = engine.config.simulation.poincare.event
         self._col_names = [c.name for c in engine.config.columns]
@@ -209,13 +209,13 @@ class Simulator:
         for i, info in enumerate(self.root_info):
             if info.kind == "check" and info.threshold == 0:
                 lift = g[i]
-                u[self._nv + 2 * self._nc + info.valve] = 0.0 if lift < 0 else (1.0 if lift < 1 else 2.0)
+                u[self._layout.check_of(info.valve)] = 0.0 if lift < 0 else (1.0 if lift < 1 else 2.0)
         y = np.asarray(self._out(x, u, self.p)).ravel()
         for c in range(self._nc):
             if x[self._v_index[c]] == 0.0:
                 drive = y[self._drive_idx[c]]
                 if drive != 0.0:
-                    u[self._nv + c] = math.copysign(1.0, drive)
+                    u[self._layout.direction_of(c)] = math.copysign(1.0, drive)
         return u
 
     def _integrator(self, grid) -> ca.Function:
@@ -276,9 +276,9 @@ class Simulator:
         mask = np.ones(len(self.root_info), dtype=bool)
         for i, info in enumerate(self.root_info):
             if info.kind == "velocity":
-                mask[i] = u[self._nv + self._nc + info.column] < 0.5
+                mask[i] = u[self._layout.stuck_of(info.column)] < 0.5
             elif info.kind == "unstick":
-                mask[i] = u[self._nv + self._nc + info.column] > 0.5
+                mask[i] = u[self._layout.stuck_of(info.column)] > 0.5
         return mask
 
     def run(
@@ -431,19 +431,19 @@ class Simulator:
                     drive = float(np.asarray(self._out(y[: self.nx], u, p)).ravel()[self._drive_idx[c]])
                     dry = self.engine.param_value(self._dry_paths[c], p)
                     if dry > 0 and abs(drive) <= dry:
-                        u[self._nv + self._nc + c] = 1.0
+                        u[self._layout.stuck_of(c)] = 1.0
                         y[self._v_index[c]] = 0.0
                         events.append(Event(t, "stick", self._col_names[c], xs))
                     else:
-                        u[self._nv + c] = math.copysign(1.0, drive) if drive != 0 else post
+                        u[self._layout.direction_of(c)] = math.copysign(1.0, drive) if drive != 0 else post
                 elif info.kind == "unstick":
                     c = info.column
                     drive = float(np.asarray(self._out(y[: self.nx], u, p)).ravel()[self._drive_idx[c]])
-                    u[self._nv + self._nc + c] = 0.0
-                    u[self._nv + c] = math.copysign(1.0, drive)
+                    u[self._layout.stuck_of(c)] = 0.0
+                    u[self._layout.direction_of(c)] = math.copysign(1.0, drive)
                     events.append(Event(t, "unstick", self._col_names[c], xs))
                 elif info.kind == "check":
-                    idx = self._nv + 2 * self._nc + info.valve
+                    idx = self._layout.check_of(info.valve)
                     u[idx] = (1.0 if post > 0 else 0.0) if info.threshold == 0 else (2.0 if post > 0 else 1.0)
                 elif info.kind == "level":
                     rising = post > 0
@@ -608,8 +608,8 @@ class Simulator:
         for i in fired:
             signs[i] = -sign_before[i] if sign_before[i] != 0 else 1.0
         for i, info in enumerate(self.root_info):
-            if info.kind == "velocity" and (signs[i] == 0 or (u[self._nv + self._nc + info.column] > 0.5)):
-                signs[i] = u[self._nv + info.column] or 1.0
+            if info.kind == "velocity" and (signs[i] == 0 or (u[self._layout.stuck_of(info.column)] > 0.5)):
+                signs[i] = u[self._layout.direction_of(info.column)] or 1.0
             elif signs[i] == 0:
                 signs[i] = 1.0
         return signs

@@ -7,7 +7,7 @@ schedule structure) for all designs, and the stable cycles it has found:
 1. the design is checked (:meth:`DesignSpace.check`: bounds and the engine file's rules); an invalid
    design is the verdict ``invalid_design`` with the rule it broke;
 2. **warm start**: the start state of the cycle of the nearest design already solved with a stable
-   cycle (distance in the unit cube of the design space) starts a one-cycle warm-up, followed by the
+   cycle (distance in the unit cube of the design space) starts a short warm-up, followed by the
    Newton step on the cycle map and the collocation solve (``PeriodicSolver.solve(on_section=True)``);
    a stable cycle is the answer.  (Continuing the neighbour's collocation solution by Newton directly
    fails on random designs: they lie too far apart.)  The warm start finds the stable cycle nearest to
@@ -54,6 +54,7 @@ class EvaluatorOptions:
     pss: PSSOptions = field(default_factory=lambda: PSSOptions(ipopt=False, early_death=True, fallback_lean=True))
     warm_start: bool = True
     warm_start_max_distance: float = math.inf
+    warm_start_cycles: int = 2
     history: int = 400
 
 
@@ -180,14 +181,15 @@ class CycleEvaluator:
 
     def _warm_start(self, z: np.ndarray, p: np.ndarray) -> PSSResult | None:
         """The cycle from the nearest stable design already solved: its cycle's start state (on the Poincare
-        section) starts a one-cycle warm-up, then the Newton step on the cycle map and the collocation solve
+        section) starts a warm-up of ``warm_start_cycles``, then the Newton step on the cycle map and the collocation solve
         of the full pipeline.  None (the cold pipeline decides) unless that gives a stable cycle."""
         distances = [float(np.linalg.norm(zz - z)) if zz.size else 0.0 for zz, _ in self._solved]
         k = int(np.argmin(distances))
         if distances[k] > self.options.warm_start_max_distance:
             return None
         near = self._solved[k][1].collocation
-        result = self.solver.solve(p, near.x0, near.u[0], on_section=True, warmup_cycles=1)
+        result = self.solver.solve(p, near.x0, near.u[0], on_section=True,
+                                   warmup_cycles=self.options.warm_start_cycles)
         if result.verdict == "no_cycle" and "running down" in result.message:
             # the early-death evidence (``pss._dying``) holds from any start near a running cycle
             return result

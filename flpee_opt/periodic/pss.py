@@ -279,7 +279,6 @@ def warm_up(sim: Simulator, options: PSSOptions, x0: np.ndarray | None = None, u
 
 def collocation_cycle(engine: Engine, schedule: CycleSchedule, sol: CollocationSolution) -> SimulationResult:
     """The collocation cycle in the form of a simulation result (for the summary, CSV and plots)."""
-    nv = len(engine.controlled_valves)
     events: list[Event] = []
     tb = np.concatenate([[0.0], np.cumsum(sol.durations)])
     K_ends = []
@@ -290,7 +289,7 @@ def collocation_cycle(engine: Engine, schedule: CycleSchedule, sol: CollocationS
         if end.kind == "root" and engine.root_info[end.root].kind == "velocity":
             c = engine.root_info[end.root].column
             b1, b2 = (b.name for b in engine.config.columns[c].branches)
-            rising = schedule.modes[j][nv + c] > 0
+            rising = schedule.modes[j][engine.layout.direction_of(c)] > 0
             events.append(Event(t_end, "top" if rising else "bottom", b1, sol.x[k]))
             events.append(Event(t_end, "bottom" if rising else "top", b2, sol.x[k]))
     return SimulationResult(
@@ -303,12 +302,12 @@ def collocation_cycle(engine: Engine, schedule: CycleSchedule, sol: CollocationS
 
 def check_consistency(engine: Engine, schedule: CycleSchedule, sol: CollocationSolution, tol: float = 1e-6) -> list[str]:
     """Violations of the schedule's assumptions by a solution (empty when consistent)."""
-    nv, nc = len(engine.controlled_valves), len(engine.config.columns)
+    layout = engine.layout
     problems: list[str] = []
     g = np.asarray(engine.roots.map(len(sol.t))(sol.x.T, sol.u.T, sol.p)).T
     for i, info in enumerate(engine.root_info):
         if info.kind == "check":
-            regime = sol.u[:, nv + 2 * nc + info.valve]
+            regime = sol.u[:, layout.check_of(info.valve)]
             lift = g[:, i] if info.threshold == 0 else g[:, i] + 1.0
             if info.threshold == 0:
                 bad = ((regime == 0) & (lift > tol)) | ((regime >= 1) & (lift < -tol))
@@ -317,7 +316,7 @@ def check_consistency(engine: Engine, schedule: CycleSchedule, sol: CollocationS
             if np.any(bad):
                 problems.append(f"check valve {info.valve}: lift leaves its regime at t = {sol.t[bad][0]:.5g} s")
         elif info.kind == "velocity":
-            direction = sol.u[:, nv + info.column]
+            direction = sol.u[:, layout.direction_of(info.column)]
             v = g[:, i]
             bad = direction * v < -1e-6
             if np.any(bad):
@@ -532,12 +531,12 @@ def _dying(warmup: SimulationResult, probe: SimulationResult, options: PSSOption
     linearised cycle map says the cycle lies.  On an engine that cannot sustain itself that state has a
     much smaller stroke than the warm-up's and the stroke keeps falling from it cycle after cycle; on an
     engine with a cycle the stroke from the step's state stays near the warm-up's and settles (measured on
-    the random designs of ``benchmarks/pss_random_designs.py``).  The verdict needs both: a stroke that
-    falls in every probed cycle and ends below ``death_stroke_ratio`` times the warm-up's, or the
-    simulator's own "no cycle" (the stroke fell below ``min_stroke``)."""
+    the random designs of ``benchmarks/pss_random_designs.py``).  The verdict needs both a stroke that
+    falls in every probed cycle and a last stroke below ``death_stroke_ratio`` times the warm-up's.  An
+    engine that stops outright from the step's state is not taken as evidence: a step from a state far
+    from the cycle can overshoot to where any engine stops (the pipeline then goes on from the last good
+    cycle)."""
     before = _stroke(warmup)
-    if probe.status == "no_cycle":
-        return f"from the cycle map's fixed-point estimate the engine stops ({probe.message})"
     strokes = _cycle_strokes(probe)
     if before is None or len(strokes) < max(options.death_probe_cycles, 2):
         return ""

@@ -85,7 +85,6 @@ def schedule_from_simulation(result: SimulationResult) -> tuple[CycleSchedule, n
     t_a, x_a, _ = result.sections[-2]
     t_b = result.sections[-1][0]
     period = t_b - t_a
-    nv, nc = len(engine.controlled_valves), len(engine.config.columns)
     start = [b for b in result.boundaries if abs(b.time - t_a) < 1e-12]
     if not start:
         raise ScheduleError("the cycle start is not among the recorded boundaries")
@@ -99,7 +98,7 @@ def schedule_from_simulation(result: SimulationResult) -> tuple[CycleSchedule, n
     if not kept[-1].section:
         raise ScheduleError("the last boundary of the cycle is not the Poincare section")
     for b in kept:
-        if np.any(b.u_after[nv + nc:nv + 2 * nc] > 0.5):
+        if np.any(b.u_after[engine.layout.stuck] > 0.5):
             raise ScheduleError("a column sticks during the cycle (dry friction): periodic solve not supported")
     times = np.array([b.time for b in kept])
     modes = [kept[j - 1].u_after.copy() for j in range(1, len(kept))]
