@@ -179,20 +179,9 @@ class CollocationProblem:
         q_cycle = ca.sum2(q_intervals)
 
         ends = np.cumsum(counts)  # boundary j (1..M) is at X[:, ends[j-1]]
-        tau_b = [0.0]
-        for j in range(M):
-            tau_b.append(tau_b[-1] + self.T_ref * theta[j])
-        period = tau_b[-1]
-        g_end = []
-        for j, end in enumerate(schedule.ends):
-            if end.kind == "root":
-                g_val = engine.roots(X[:, ends[j]], ca.DM(schedule.modes[j]), p_used)[end.root]
-                g_end.append(g_val)
-            else:
-                i = end.trigger
-                delay = p_used[engine.param_index(end.delay_path)]
-                elapsed = tau_b[j + 1] - tau_b[i] if i <= j else tau_b[j + 1] + period - tau_b[i]
-                g_end.append((elapsed - delay) / self.T_ref)
+        durations = [self.T_ref * theta[j] for j in range(M)]
+        period = sum(durations)
+        g_end = schedule.phase_end_conditions(engine, [X[:, ends[j]] for j in range(M)], durations, p_used, self.T_ref)
         g_per = X[:, K] - X[:, 0]
 
         w = ca.vertcat(ca.vec(X), ca.vec(XC), theta, Z)

@@ -208,10 +208,6 @@ def _section_defect(run: SimulationResult) -> float:
     return float(np.max(np.abs(run.sections[-1][1] - run.sections[-2][1])))
 
 
-def _structure_key(schedule: CycleSchedule) -> tuple:
-    return tuple(schedule.ends), tuple(np.asarray(u, dtype=float).tobytes() for u in schedule.modes)
-
-
 def map_newton_step(engine: Engine, sim: Simulator, run: SimulationResult, p: np.ndarray, options: PSSOptions,
                     problems: dict[tuple, CollocationProblem]) -> tuple[np.ndarray, CycleSchedule]:
     """A Newton step on the cycle (Poincare) map P from the last simulated cycle x_a -> x_b = P(x_a):
@@ -224,7 +220,7 @@ def map_newton_step(engine: Engine, sim: Simulator, run: SimulationResult, p: np
     shortened.  Returns x_new and the cycle's schedule; ``problems`` caches the coarse problems by
     schedule structure."""
     schedule, x_a, _ = schedule_from_simulation(run)
-    key = _structure_key(schedule)
+    key = schedule.structure_key()
     problem = problems.get(key)
     if problem is None:
         problem = problems[key] = CollocationProblem(engine, schedule, n_intervals=options.map_intervals,
@@ -572,7 +568,7 @@ def solve_from_schedule(engine: Engine, p: np.ndarray, sim: Simulator, schedule:
     result = None
     for _attempt in range(options.max_schedule_updates):
         t0 = time.perf_counter()
-        key = _structure_key(schedule)
+        key = schedule.structure_key()
         problem = problems.get(key)
         if problem is None:
             problem = problems[key] = CollocationProblem(

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
 
 from ..model import Engine
@@ -51,9 +52,34 @@ class CycleSchedule:
     def period(self) -> float:
         return float(np.sum(self.durations))
 
-    def same_structure(self, other: CycleSchedule) -> bool:
-        return (self.n_phases == other.n_phases and all(a == b for a, b in zip(self.ends, other.ends))
-                and all(np.array_equal(a, b) for a, b in zip(self.modes, other.modes)))
+    def structure_key(self) -> tuple:
+        """What a collocation problem is built for: the phase ends and modes (not the durations).  Two
+        schedules with the same key share one problem (``PeriodicSolver`` caches them by it)."""
+        return tuple(self.ends), tuple(np.asarray(u, dtype=float).tobytes() for u in self.modes)
+
+    def phase_end_conditions(self, engine: Engine, x_ends: list, durations: list, p, T_ref: float) -> list:
+        """The condition at the end of every phase (module docstring), one expression each, zero on the cycle:
+
+        * ``root``: g_r(x_end_j, u_j, p), the root function at the phase's end state;
+        * ``timed``: (tau_j - tau_i - delay) / T_ref, or (tau_j + T - tau_i - delay) / T_ref when the
+          trigger boundary i lies after j (in the previous cycle), with tau the boundary times.
+
+        ``x_ends[j]`` is the state at the end of phase j and ``durations[j]`` its duration (CasADi
+        expressions or numbers); collocation and shooting both call this, with their own states."""
+        tau_b = [0.0]
+        for duration in durations:
+            tau_b.append(tau_b[-1] + duration)
+        period = tau_b[-1]
+        out = []
+        for j, end in enumerate(self.ends):
+            if end.kind == "root":
+                out.append(engine.roots(x_ends[j], ca.DM(self.modes[j]), p)[end.root])
+            else:
+                i = end.trigger
+                delay = p[engine.param_index(end.delay_path)]
+                elapsed = tau_b[j + 1] - tau_b[i] if i <= j else tau_b[j + 1] + period - tau_b[i]
+                out.append((elapsed - delay) / T_ref)
+        return out
 
     def describe(self, engine: Engine) -> list[str]:
         lines = []

@@ -78,26 +78,14 @@ class CycleShooting:
         P = ca.MX.sym("p", engine.p.numel())
         self.T_ref = schedule.period
         x = X0
-        tau_b = [0.0]
-        conditions = []
+        x_ends, durations = [], []
         for j in range(M):
             Tj = T[j] * self.T_ref
-            u = ca.DM(schedule.modes[j])
-            x = self.flow(x0=x, p=ca.vertcat(Tj, u, P))["xf"]
-            tau_b.append(tau_b[-1] + Tj)
-            end = schedule.ends[j]
-            conditions.append(engine.roots(x, u, P)[end.root] if end.kind == "root" else None)
-        period = tau_b[-1]
-        cond_expr = []
-        for j, (end, c) in enumerate(zip(schedule.ends, conditions)):
-            if end.kind == "root":
-                cond_expr.append(c)
-            else:  # delayed valve action: elapsed time since the trigger boundary = delay
-                i = end.trigger
-                delay = P[engine.param_index(end.delay_path)]
-                elapsed = tau_b[j + 1] - tau_b[i] if i <= j else tau_b[j + 1] + period - tau_b[i]
-                cond_expr.append((elapsed - delay) / self.T_ref)
-        residual = ca.vertcat(*cond_expr, x - X0)
+            x = self.flow(x0=x, p=ca.vertcat(Tj, ca.DM(schedule.modes[j]), P))["xf"]
+            x_ends.append(x)
+            durations.append(Tj)
+        conditions = schedule.phase_end_conditions(engine, x_ends, durations, P, self.T_ref)
+        residual = ca.vertcat(*conditions, x - X0)
         z = ca.vertcat(X0, T)
         self.F = ca.Function("cycle_residual", [z, P], [residual])
         self.J = ca.Function("cycle_jacobian", [z, P], [ca.jacobian(residual, z)])
