@@ -182,7 +182,8 @@ def _freq(rv) -> float:
 
 def plot_cycle(rv, path: Path) -> str:
     """Cycle-averaged overlays: measured cycles folded on their period (mean, +-2 scatter band) against the
-    model folded by the same code, per channel, against the phase."""
+    model folded by the same code, per channel, against the phase; for a transient record also the periodic
+    cycle (dotted)."""
     import matplotlib.pyplot as plt
 
     from ..plots import save_figure
@@ -193,6 +194,11 @@ def plot_cycle(rv, path: Path) -> str:
     fig, axes = plt.subplots(nrow, ncol, figsize=(5.2 * ncol, 2.6 * nrow + 0.5), squeeze=False)
     t = rv.record.t
     colors = _colors()
+    cyc = None  # a transient record also shows the periodic cycle the engine settles on
+    if rv.prediction.kind == "transient" and rv.cycle_prediction is not None:
+        cb = ind.rising_crossings(t, rv.cycle_prediction.readings[rv.cycle_channel], rv.hysteresis, level=rv.mid_level)
+        cyc = cb[(cb >= rv.window[0]) & (cb <= rv.window[1])]
+        cyc = cyc if len(cyc) > 1 else None
     for k, c in enumerate(chans):
         ax = axes[k // ncol, k % ncol]
         name, scale = _label(c.resolved.unit_si)
@@ -203,7 +209,10 @@ def plot_cycle(rv, path: Path) -> str:
         ax.fill_between(phase, scale * (mean - 2 * std), scale * (mean + 2 * std), color=col, alpha=0.25, lw=0,
                         label="experiment +-2 scatter")
         ax.plot(phase, scale * mean, "-", color=col, lw=1.3, label=f"experiment ({len(rows)} cycles)")
-        ax.plot(phase, scale * mrows.mean(axis=0), "--", color="k", lw=1.3, label="model")
+        ax.plot(phase, scale * mrows.mean(axis=0), "--", color="k", lw=1.3, label=f"model ({rv.prediction.kind})")
+        if cyc is not None:
+            _, crows = ind.fold(t, rv.cycle_prediction.readings[c.name], cyc)
+            ax.plot(phase, scale * crows.mean(axis=0), ":", color="0.4", lw=1.3, label="model periodic cycle")
         ax.set_title(c.name, fontsize=9)
         ax.set_ylabel(name, fontsize=8)
         ax.grid(alpha=0.3)

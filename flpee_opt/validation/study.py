@@ -200,6 +200,9 @@ class RecordValidation:
     pss: Any = None
     indicators: dict[str, dict[str, Any]] = field(default_factory=dict)
     timings: dict[str, float] = field(default_factory=dict)
+    cycle_channel: str = ""
+    mid_level: float = 0.0  # of the cycle detection (SI), shared by measurement and model
+    hysteresis: float = 0.0
 
     @property
     def passed(self) -> bool:
@@ -361,6 +364,7 @@ def validate_record(study: StudyModel, base: Path, entry: RecordEntry, params: l
     else:
         hyst = _difference_si(an.hysteresis, rec.meta.channels[cycle_name].unit, "length", "analysis.hysteresis")
     min_stroke = _difference_si(an.min_stroke, "m", "length", "analysis.min_stroke")
+    result.cycle_channel, result.mid_level, result.hysteresis = cycle_name, mid, hyst
     all_bounds = ind.rising_crossings(t, y_cyc, hyst, level=mid)
     bounds = _within(t, all_bounds, window)
     if 2 * half < min_stroke or len(bounds) < an.min_cycles + 1:
