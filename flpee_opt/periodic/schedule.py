@@ -121,6 +121,8 @@ def schedule_from_simulation(result: SimulationResult) -> tuple[CycleSchedule, n
         changes = not np.array_equal(b.u_before, b.u_after)
         if changes or b.schedules or b.section or b.timed:
             kept.append(b)
+    if len(kept) < 2 or period <= 0:
+        raise ScheduleError(f"the last cycle ({t_a:.6g} s to {t_b:.6g} s) has no phase boundaries")
     if not kept[-1].section:
         raise ScheduleError("the last boundary of the cycle is not the Poincare section")
     for b in kept:
