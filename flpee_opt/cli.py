@@ -142,6 +142,12 @@ class FlpeeGroup(TyperGroup):
         except KeyboardInterrupt:
             echo_error("interrupted", "no new results written (an earlier result in the folder is kept)")
             raise _Exit(130) from None
+        except BrokenPipeError:  # 'flpee verify | head': the reader has gone, nothing to say
+            try:
+                os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            except (OSError, ValueError, AttributeError):  # pragma: no cover - no real stdout (test runners)
+                pass
+            raise _Exit(1) from None
         except Exception as exc:  # noqa: BLE001 - the one place where every error becomes a message and a code
             raise _Exit(_report(exc)) from None
 
