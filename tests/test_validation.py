@@ -342,3 +342,22 @@ def test_shipped_test_record_is_reproduced_by_the_generator(tmp_path):
     meta_new.pop("date"), meta_old.pop("date")
     meta_new.pop("engine"), meta_old.pop("engine")
     assert meta_new == meta_old
+
+
+def test_sensor_offset_and_float_model_matter():
+    """The shipped U record's lidar reads +1.5 mm too high and its float sinks at the bottom (k_f 5e-5 s^2):
+    without the offset the top and bottom errors move by -1.5 mm (to 0.05 mm) and are flagged, the stroke does not
+    move; the model without the float artefact sits > 2 mm above its bottom with it, which agrees within 0.5 mm."""
+    study = yaml.safe_load((ROOT / "studies" / "validate_u.yaml").read_text())
+    study["engine"] = str(ROOT / "models" / "u_engine.yaml")
+    study["plots"] = False
+    full = validate(StudyModel.model_validate(study), base=ROOT / "studies").records[0].indicators
+    study["channels"]["lidar"] = {"float_sink": "5e-5 s^2"}
+    no_offset = validate(StudyModel.model_validate(study), base=ROOT / "studies").records[0].indicators
+    for key in ("lidar.top", "lidar.bottom"):
+        assert no_offset[key]["error"] - full[key]["error"] == pytest.approx(-1.5e-3, abs=5e-5)
+        assert no_offset[key]["significant"]
+    assert no_offset["lidar.stroke"]["error"] == pytest.approx(full["lidar.stroke"]["error"], abs=5e-5)
+    sink = full["lidar.bottom"]["model_without_float_artefact"] - full["lidar.bottom"]["model"]
+    assert sink > 2e-3
+    assert abs(full["lidar.bottom"]["error"]) < 0.5e-3  # with the float model the bottom agrees
