@@ -580,6 +580,10 @@ def read_yaml_mapping(path: str | Path, what: str = "engine file", error: type[E
         raw = yaml.safe_load(path.read_text())
     except yaml.YAMLError as exc:
         raise error(f"{path}: not valid YAML: {exc}") from None
+    except UnicodeDecodeError:
+        raise error(f"{path}: not a text file (binary data?), expected {what} (YAML)") from None
+    except OSError as exc:  # a folder, no permission
+        raise error(f"{path}: cannot be read as {what} ({exc.strerror or type(exc).__name__})") from None
     if not isinstance(raw, dict):
         raise error(f"{path}: {not_mapping}")
     return raw

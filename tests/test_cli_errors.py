@@ -387,6 +387,20 @@ def test_calibrate_record_csv_is_binary(tmp_path):
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.parametrize("kind, fragments", [("binary", ["not a text file", "record metadata"]),
+                                             ("folder", ["cannot be read as record metadata"])])
+def test_calibrate_record_metadata_unreadable(tmp_path, kind, fragments):
+    study = _study_with_record(tmp_path, None)
+    meta = tmp_path / "run.yaml"
+    meta.unlink()
+    if kind == "binary":
+        meta.write_bytes(b"\x00\xff\xfe" * 50)
+    else:
+        meta.mkdir()
+    names(flpee("calibrate", study, "--out", tmp_path / "out"), "run.yaml", *fragments)
+    assert not (tmp_path / "out").exists()
+
+
 def test_calibrate_out_is_a_file(tmp_path):
     study = _study_with_record(tmp_path, None)
     (tmp_path / "out").write_text("x")
