@@ -331,6 +331,10 @@ def simulate(
     if output_step is not None and horizon is not None and output_step > horizon:
         raise InputError([("--output-step", f"must not exceed the simulated time {horizon:g} s", output_step)],
                          "invalid options of flpee simulate")
+    if until_periodic and max_cycles is not None and max_cycles < config.simulation.min_cycles:
+        message = (f"must be at least the engine's simulation.min_cycles {config.simulation.min_cycles} (the periodicity "
+                   "test needs that many cycles)")
+        raise InputError([("--max-cycles", message, max_cycles)], "invalid options of flpee simulate")
     if horizon is not None and horizon / step > MAX_SAMPLES:
         name, value = ("--output-step", output_step) if output_step is not None else ("--t-end", horizon)
         message = (f"{horizon:g} s at an output step of {step:g} s are {horizon / step:.3g} samples, more than "

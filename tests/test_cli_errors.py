@@ -217,6 +217,7 @@ def test_engine_file_errors_keep_their_format(tmp_path):
     (["--until-periodic", "--tolerance", "-1e-5"], ["--tolerance", "must be > 0"]),
     (["--until-periodic", "--max-cycles", "1"], ["--max-cycles", "must be >= 2", "(got 1)"]),
     (["--until-periodic", "--max-cycles", "2.5"], ["--max-cycles"]),
+    (["--until-periodic", "--max-cycles", "5"], ["--max-cycles", "simulation.min_cycles 10", "(got 5)"]),
     (["--t-end", "100", "--output-step", "1e-6"], ["--output-step", "1e+08 samples", "larger --output-step"]),
     (["--t-end", "1e7"], ["--t-end", "samples", "shorter --t-end"]),
     (["--t-end", "1", "--until-periodic"], ["--t-end and --until-periodic", "give one of them, not both"]),
@@ -474,7 +475,8 @@ def test_dashboard_bad_paths(tmp_path):
 # failures that are not bad input: exit code 1 with a status and a hint; unexpected errors without traceback
 # --------------------------------------------------------------------------------------------------
 def test_run_that_does_not_become_periodic_is_exit_1_with_status_and_hint(tmp_path):
-    text = flpee("simulate", TUS2, "--until-periodic", "--max-cycles", "2", "--no-plots", "-q",
+    text = flpee("simulate", TUS2, "--until-periodic", "--max-cycles", "2", "--set", "simulation.min_cycles=2",
+                 "--no-plots", "-q",
                  "--out", tmp_path / "out", code=1)
     names(text, "status:", "hint:")
     assert (tmp_path / "out" / "summary.json").exists()  # the run is recorded, with its status
