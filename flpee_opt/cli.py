@@ -326,6 +326,9 @@ def simulate(
     opts.requires(max_cycles is not None and not until_periodic, "--max-cycles", "--until-periodic")
     opts.done()
     config, engine = load_engine(model, set_, params)
+    if until_periodic and not config.columns:
+        raise InputError([("MODEL", ("the engine has no liquid column, so no piston cycle to become periodic: "
+                                    "use --t-end"), model)], "invalid options of flpee simulate")
     horizon = t_end if t_end is not None else None if until_periodic else config.simulation.t_end
     step = output_step if output_step is not None else config.simulation.output_step
     if output_step is not None and horizon is not None and output_step > horizon:
@@ -392,8 +395,9 @@ def simulate(
                    "initial state and the valve settings with 'flpee check'")
         raise typer.Exit(1)
     if until_periodic and not result.converged:
-        echo_error("not periodic", f"{result.message} (status: {result.status})\n  hint: raise --max-cycles or "
-                   "--tolerance, or look at convergence.png")
+        hint = ("the engine does not run on its own: check the heater temperature, the valve settings and the losses"
+                if result.status == "no_cycle" else "raise --max-cycles or --tolerance, or look at convergence.png")
+        echo_error("not periodic", f"{result.message} (status: {result.status})\n  hint: {hint}")
         raise typer.Exit(1)
 
 
@@ -481,6 +485,9 @@ def pss(
         sweep_syntax(opts, sweep)
     opts.done()
     config, engine = load_engine(model, set_, params)
+    if not config.columns:
+        raise InputError([("MODEL", ("the engine has no liquid column, so no piston cycle to solve for: simulate it "
+                                    "with 'flpee simulate --t-end'"), model)], "invalid options of flpee pss")
     spec = parse_sweep(engine, sweep) if sweep is not None else None
     folder = ResultFolder(out or default_out(config.name, "_pss"), echo=_note)
     options = PSSOptions(n_intervals=intervals, degree=degree, scheme=scheme, floquet=floquet,

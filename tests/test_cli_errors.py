@@ -232,6 +232,14 @@ def test_simulate_bad_options(tmp_path, args, fragments):
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.parametrize("args", [["pss"], ["simulate", "--until-periodic"]])
+def test_engine_without_a_column_has_no_cycle(tmp_path, args):
+    tank = ROOT / "models" / "tus" / "tus11a_tank_heating.yaml"
+    text = flpee(args[0], tank, *args[1:], "--out", tmp_path / "out")
+    names(text, "MODEL:", "no liquid column", "tus11a_tank_heating.yaml")
+    assert not (tmp_path / "out").exists()
+
+
 def test_all_problems_are_reported_at_once(tmp_path):
     text = flpee("simulate", TUS2, "--t-end", "nan", "--output-step", "-1", "--max-cycles", "5",
                  "--out", tmp_path / "out")
