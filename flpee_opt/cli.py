@@ -488,7 +488,7 @@ def pss(
     if not config.columns:
         raise InputError([("MODEL", ("the engine has no liquid column, so no piston cycle to solve for: simulate it "
                                     "with 'flpee simulate --t-end'"), model)], "invalid options of flpee pss")
-    spec = parse_sweep(engine, sweep) if sweep is not None else None
+    spec = parse_sweep(engine, sweep, engine_accepts(model, set_, params)) if sweep is not None else None
     folder = ResultFolder(out or default_out(config.name, "_pss"), echo=_note)
     options = PSSOptions(n_intervals=intervals, degree=degree, scheme=scheme, floquet=floquet,
                          shooting_check=shooting_check, verbose=verbose)
@@ -547,9 +547,11 @@ def sweep_syntax(opts: Options, text: str) -> None:
     opts.integer("--sweep", n, ge=2, le=1000, why="N, the number of points")
 
 
-def parse_sweep(engine, text: str):
+def parse_sweep(engine, text: str, accepts=None):
     """``--sweep PATH=START:STOP:N`` against the engine: a known parameter, START and STOP in its unit, finite
-    and within its bounds, START != STOP.  Returns a :class:`~flpee_opt.periodic.sweep.SweepSpec`."""
+    and within its bounds, START != STOP; ``accepts(path, value)`` (optional) returns why the engine file
+    rejects an end value (its cross-field rules, strict bounds), or None.  Returns a
+    :class:`~flpee_opt.periodic.sweep.SweepSpec`."""
     from .periodic.sweep import SweepSpec
     from .units import SI_UNITS, UnitError, to_si
 
@@ -569,13 +571,33 @@ def parse_sweep(engine, text: str):
         except UnitError as exc:
             opts.problem(f"--sweep {which}", f"{exc} ({path} is a {info.dimension}, unit {unit!r})", item)
             continue
+        before = len(opts.problems)
         opts.number(f"--sweep {which}", value, **_bounds(info.lower, info.upper),
                     why=f"{path} in SI ({unit}); the engine file's bounds")
+        why = accepts(path, value) if accepts is not None and len(opts.problems) == before else None
+        if why:
+            opts.problem(f"--sweep {which}", f"the engine rejects {path} = {value:.6g} {unit}: {why}", item)
         values.append(value)
     if len(values) == 2 and values[0] == values[1]:
         opts.problem("--sweep", "START and STOP are equal: nothing to sweep", text)
     opts.done()
     return SweepSpec(path, np.linspace(values[0], values[1], int(count)))
+
+
+def engine_accepts(model: Path, sets: list[str] | None, params: list[Path] | None):
+    """``accepts(path, value)`` for :func:`parse_sweep`: loads the engine file with ``path`` set to the SI ``value``
+    and returns its first complaint (None when the engine file accepts it)."""
+    from .config import ModelError, load_model
+
+    def accepts(path: str, value: float) -> str | None:
+        try:
+            load_model(model, [*(sets or []), f"{path}={value!r}"], params or [])
+        except ModelError as exc:
+            lines = [line.strip().removeprefix("- ") for line in str(exc).splitlines()[1:]] or [str(exc)]
+            return lines[0].split(" [from --set")[0]
+        return None
+
+    return accepts
 
 
 def _bounds(lower: float, upper: float) -> dict[str, float]:

@@ -336,6 +336,9 @@ def test_pss_bad_options(tmp_path, args, fragments):
     ("valves.discharge.diameter=-1 mm:5 mm:3", ["--sweep START", "must be >= 0", "(got -0.001)"]),
     ("valves.discharge.discharge_coefficient=0.5:1.5:3", ["--sweep STOP", "must be between 0 and 1", "(got 1.5)"]),
     ("chambers.heater.wall.temperature=250 degC:250 degC:3", ["--sweep", "START and STOP are equal"]),
+    ("valves.discharge.diameter=0 mm:5 mm:3", ["--sweep START", "the engine rejects valves.discharge.diameter = 0 m",
+                                              "greater than 0"]),
+    ("columns.main.branches.cold.rest_level=100 mm:5 m:3", ["--sweep STOP", "must be below cylinder_height"]),
 ])
 def test_pss_sweep_against_the_engine(tmp_path, sweep, fragments):
     text = flpee("pss", U_ENGINE, "--sweep", sweep, "--out", tmp_path / "out")
