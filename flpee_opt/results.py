@@ -274,6 +274,13 @@ class ResultFolder:
         if summary is not None:
             write_json(staging / name, summary)
         _fault_point("before-commit")
+        changed = output_dir_problem(self.out) or (self._replaceable() if self.out.is_dir() else None)
+        if changed:  # the folder changed during the run (a file put there): keep both, replace nothing
+            keep = self.out.with_name(f"{self.out.name}.new-{os.getpid()}")
+            os.replace(staging, keep)
+            self.staging, self.committed = None, True
+            raise InputError([(self.option, f"{changed}; this run's result is in {str(keep)!r}", self.out)],
+                             "the result folder changed during the run")
         old = None
         if self.out.exists():
             old = self.out.parent / f".{self.out.name}.{_OLD}-{os.getpid()}"

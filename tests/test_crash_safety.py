@@ -163,3 +163,23 @@ def test_rerun_says_what_it_replaces(tmp_path):
     assert "5 files: cycles.csv, model_resolved.yaml, run.json, summary.json, timeseries.csv" in second.output
     assert f"replaced the earlier result in {out}" in second.output
     assert {p.name for p in out.iterdir()} == FILES and leftovers(out) == []
+
+
+def test_folder_that_changed_during_the_run_is_not_replaced(tmp_path, monkeypatch):
+    """A file put into the result folder while the run goes on is kept; the new result goes beside it."""
+    from flpee_opt import cli
+
+    out = tmp_path / "run"
+    real = cli._write_cycles
+
+    def meanwhile(result, path):
+        out.mkdir(exist_ok=True)
+        (out / "notes.txt").write_text("mine")
+        real(result, path)
+
+    monkeypatch.setattr(cli, "_write_cycles", meanwhile)
+    result = runner.invoke(app, ["simulate", str(TUS2), "--t-end", "0.05", "--no-plots", "-q", "--out", str(out)])
+    assert result.exit_code == 2 and "changed during the run" in result.output and "notes.txt" in result.output
+    assert (out / "notes.txt").read_text() == "mine"
+    kept = [p for p in tmp_path.iterdir() if p.name.startswith("run.new-")]
+    assert len(kept) == 1 and {p.name for p in kept[0].iterdir()} == FILES
