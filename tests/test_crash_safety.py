@@ -110,10 +110,12 @@ def test_killed_rerun_keeps_the_earlier_result_or_writes_the_new_one(tmp_path, e
 @pytest.mark.parametrize("delay", [0.3, 1.0])
 def test_killed_from_outside_after_a_delay(tmp_path, delay):
     out = tmp_path / "run"
-    run_flpee(out, 0.2, kill_after=delay)
-    if out.exists():
+    code = run_flpee(out, 0.2, kill_after=delay)
+    assert code in (-signal.SIGKILL, 0)
+    if out.exists():  # the run finished before the kill: complete, no temporary files inside
         assert_complete(out)
-    assert not [p for p in tmp_path.rglob("*") if p.is_file() and p.parent == out and p.name.startswith(".")]
+    else:
+        assert code == -signal.SIGKILL
 
 
 # --------------------------------------------------------------------------------------------------
