@@ -16,8 +16,7 @@ schedule structure) for all designs, and the stable cycles it has found:
 3. otherwise the full pipeline of ``periodic_steady_state`` (warm-up, Newton step on the cycle map,
    event-aligned collocation, Floquet multipliers), with the options of :class:`EvaluatorOptions`: by
    default IPOPT is not used after Newton fails (it costs up to 300 iterations on a design without a
-   cycle), a dying engine is recognised early (``PSSOptions.early_death``) and the time-stepping that
-   decides a doubtful verdict uses the lean simulator.
+   cycle) and a dying engine is recognised early (``PSSOptions.early_death``).
 
 Verdicts: ``stable_cycle``, ``unstable_cycle`` (a periodic solution with a Floquet multiplier outside
 the unit circle: the engine cannot run on it), ``no_cycle`` (no self-sustained cycle: the engine stops),
@@ -44,14 +43,14 @@ VERDICTS = ("stable_cycle", "unstable_cycle", "no_cycle", "invalid_design", "sol
 class EvaluatorOptions:
     """Options of :class:`CycleEvaluator`.
 
-    ``pss``: the periodic solver's options (default: those of ``flpee pss`` with ``ipopt=False``,
-    ``early_death=True`` and ``fallback_lean=True``, see :class:`PSSOptions`); ``warm_start``: continue
+    ``pss``: the periodic solver's options (default: those of ``flpee pss`` with ``ipopt=False`` and
+    ``early_death=True``, see :class:`PSSOptions`); ``warm_start``: continue
     from the nearest stable design already solved; ``warm_start_max_distance``: only from designs this
     close (Euclidean distance in the unit cube of the design space; ``inf``: any); ``warm_start_substeps``:
     sub-steps of the continuation before giving up on it; ``history``: stable cycles kept for warm starts.
     """
 
-    pss: PSSOptions = field(default_factory=lambda: PSSOptions(ipopt=False, early_death=True, fallback_lean=True))
+    pss: PSSOptions = field(default_factory=lambda: PSSOptions(ipopt=False, early_death=True))
     warm_start: bool = True
     warm_start_max_distance: float = math.inf
     warm_start_cycles: int = 2

@@ -71,7 +71,6 @@ class PSSOptions:
     verbose: bool = False
     max_schedule_updates: int = 3
     fallback_cycles: int = 600  # time-stepping cycles to decide the verdict when collocation fails
-    fallback_lean: bool = False  # the fallback with the lean warm-up simulator instead of the engine's own
     ipopt: bool = True  # IPOPT after Newton fails (up to 300 iterations: costly on a design without a cycle)
     # early death: when the collocation from a map step fails, simulate death_probe_cycles from the map
     # step's state; a stroke that keeps falling there (each cycle below the last, ending below
@@ -79,6 +78,8 @@ class PSSOptions:
     early_death: bool = False
     death_probe_cycles: int = 4
     death_stroke_ratio: float = 0.9
+    death_min_fall: float = 0.03  # relative fall of the stroke over the probed cycles
+    death_confirmations: int = 2  # consecutive map steps that must show it
 
 
 @dataclass
@@ -396,6 +397,7 @@ class PeriodicSolver:
         fine, coarse = self.fine, self.coarse
         first = ""
         unstable_cycle: PSSResult | None = None
+        dying: list[str] = []  # evidence of consecutive map steps after which the engine ran down (early death)
         for step in range(options.map_steps):
             t0 = time.perf_counter()
             near = _section_defect(run) <= options.map_tolerance  # near-periodic already: no step needed
@@ -429,10 +431,15 @@ class PeriodicSolver:
             timings["warmup_s"] += time.perf_counter() - t0
             cycles += nxt.cycles
             if options.early_death:
-                evidence = _dying(natural, nxt, options)
-                if evidence:
-                    return PSSResult("no_cycle", f"no self-sustained cycle: {evidence} (after {cycles} cycles)",
-                                     engine, p, timings=timings, warmup=nxt, warmup_cycles=cycles)
+                evidence = _dying(natural, nxt, options, confirming=bool(dying))
+                dying = [*dying, evidence] if evidence else []
+                if len(dying) >= options.death_confirmations:
+                    return PSSResult("no_cycle", f"no self-sustained cycle: {'; then '.join(dying)} (after {cycles} "
+                                     f"cycles, {step + 1} map steps)", engine, p, timings=timings, warmup=nxt,
+                                     warmup_cycles=cycles)
+                if evidence and len(nxt.sections) >= 2:
+                    run = nxt  # confirm it by the next map step, from where the engine went
+                    continue
             if nxt.status in ("no_cycle", "stopped") or len(nxt.sections) < 2 or (
                     _section_defect(nxt) > 2.0 * _section_defect(run)):
                 break  # the step went wrong: continue from the last good cycle
@@ -464,9 +471,9 @@ class PeriodicSolver:
             # far side of an unstable cycle) until periodic or dead
             first = result.message
             t0 = time.perf_counter()
-            # the verdict is the engine's own time-stepping (or the lean simulator's, on request)
-            stepper = sim if options.fallback_lean else self.accurate_simulator(p)
-            longer = stepper.run(until_periodic=True, max_cycles=options.fallback_cycles, keep_cycles=1,
+            # the verdict is the engine's own time-stepping, at its own tolerances (the lean simulator's
+            # periodicity test is not reliable at rtol 1e-5)
+            longer = self.accurate_simulator(p).run(until_periodic=True, max_cycles=options.fallback_cycles, keep_cycles=1,
                                   x0=natural.x_final, u0=natural.u_final, start_on_section=True)
             timings["fallback_s"] = time.perf_counter() - t0
             cycles += longer.cycles
@@ -519,7 +526,7 @@ def _cycle_strokes(run: SimulationResult) -> list[float]:
     return out
 
 
-def _dying(warmup: SimulationResult, probe: SimulationResult, options: PSSOptions) -> str:
+def _dying(warmup: SimulationResult, probe: SimulationResult, options: PSSOptions, confirming: bool = False) -> str:
     """Evidence that the engine is dying, from the cycles simulated after a Newton step on the cycle map
     (``probe``, started from the step's state), or "" when there is none.
 
@@ -527,16 +534,22 @@ def _dying(warmup: SimulationResult, probe: SimulationResult, options: PSSOption
     linearised cycle map says the cycle lies.  On an engine that cannot sustain itself that state has a
     much smaller stroke than the warm-up's and the stroke keeps falling from it cycle after cycle; on an
     engine with a cycle the stroke from the step's state stays near the warm-up's and settles (measured on
-    the random designs of ``benchmarks/pss_random_designs.py``).  The verdict needs both a stroke that
-    falls in every probed cycle and a last stroke below ``death_stroke_ratio`` times the warm-up's.  An
+    the random designs of ``benchmarks/pss_random_designs.py``).  The evidence needs a stroke that falls
+    in every probed cycle, by at least ``death_min_fall`` (relative) over them, to below
+    ``death_stroke_ratio`` times the warm-up's; the pipeline takes the verdict only when
+    ``death_confirmations`` consecutive map steps show it (a single step can overshoot).  An
     engine that stops outright from the step's state is not taken as evidence: a step from a state far
     from the cycle can overshoot to where any engine stops (the pipeline then goes on from the last good
-    cycle)."""
+    cycle).  When ``confirming`` (the previous map step showed the engine running down), an engine that
+    stops outright from the step's state confirms it: the step from a falling trajectory extrapolated to
+    rest."""
     before = _stroke(warmup)
+    if confirming and probe.status == "no_cycle":
+        return f"the next map step leads to rest ({probe.message.removeprefix('no self-sustained cycle: ')})"
     strokes = _cycle_strokes(probe)
     if before is None or len(strokes) < max(options.death_probe_cycles, 2):
         return ""
-    falling = all(b < a for a, b in pairwise(strokes))
+    falling = all(b < a for a, b in pairwise(strokes)) and strokes[-1] < (1.0 - options.death_min_fall) * strokes[0]
     if falling and strokes[-1] < options.death_stroke_ratio * before:
         return (f"the engine is running down: the Newton step on the cycle map (over the slow buffer-tank "
                 f"transient) leads to a stroke of {strokes[0] * 1e3:.4g} mm that keeps falling, to "
