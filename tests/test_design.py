@@ -118,24 +118,35 @@ def test_design_schema_errors_name_the_field():
                                         "e": {"paths": ["a.b"], "lower": 1, "upper": 2}}})
 
 
+DESIGNS = [{"diameter": 0.04, "rest_level": 0.25, "heater_temperature": 523.15, "exhaust_open_delay": 0.0},
+           {"diameter": 0.043, "rest_level": 0.24, "heater_temperature": 530.0, "exhaust_open_delay": 0.003},
+           {"diameter": 0.037, "rest_level": 0.26, "heater_temperature": 515.0, "exhaust_open_delay": 0.006}]
+
+
 def test_evaluator_agrees_with_the_cold_pipeline(engine, space):
-    evaluator = fl.CycleEvaluator(engine, space)
-    designs = [space.baseline,
-               {"diameter": 0.043, "rest_level": 0.24, "heater_temperature": 530.0, "exhaust_open_delay": 0.003},
-               {"diameter": 0.037, "rest_level": 0.26, "heater_temperature": 515.0, "exhaust_open_delay": 0.006}]
+    """With the mesh of ``flpee pss`` the evaluator's cycle is the cold pipeline's (same equations, cached
+    problems reused across designs); with its default 60-interval mesh it agrees to the mesh error."""
+    evaluator = fl.CycleEvaluator(engine, space, fl.EvaluatorOptions(pss=fl.PSSOptions(ipopt=False,
+                                                                                       early_death=True)))
+    default = fl.CycleEvaluator(engine, space)
     rows = []
-    for k, design in enumerate(designs):
+    for design in DESIGNS:
         m = evaluator.evaluate(design)
         assert m.verdict == "stable_cycle", m.message
-        assert m.warm_start == (k > 0)  # the later designs start from the nearest solved cycle
         cold = periodic_steady_state(engine, space.check(design).p)
         ref = cold.summary()
         assert cold.verdict == "cycle" and cold.stable
-        assert m.period_s == pytest.approx(ref["period_s"], rel=1e-5)
-        assert m.net_power_w == pytest.approx(ref["net_power_w"], rel=1e-4)
-        assert m.heat_input_w == pytest.approx(ref["heat_input_w"], rel=1e-4)
-        assert m.stroke_m["main"] == pytest.approx(ref["columns"]["main"]["stroke_m"], rel=1e-5)
-        assert m.spectral_radius == pytest.approx(cold.spectral_radius, abs=1e-3)
+        # a cached problem keeps the mesh laid out for the first design of its schedule structure: the
+        # figures differ by the difference of two mesh errors (~1e-6 here), not by solver tolerances
+        assert m.period_s == pytest.approx(ref["period_s"], rel=1e-6)
+        assert m.net_power_w == pytest.approx(ref["net_power_w"], rel=1e-5)
+        assert m.heat_input_w == pytest.approx(ref["heat_input_w"], rel=1e-5)
+        assert m.stroke_m["main"] == pytest.approx(ref["columns"]["main"]["stroke_m"], rel=1e-6)
+        assert m.spectral_radius == pytest.approx(cold.spectral_radius, abs=1e-4)
+        coarse = default.evaluate(design)
+        assert coarse.verdict == "stable_cycle", coarse.message
+        assert coarse.period_s == pytest.approx(ref["period_s"], rel=1e-4)
+        assert coarse.net_power_w == pytest.approx(ref["net_power_w"], rel=5e-3)
         assert m.efficiency == pytest.approx(m.net_power_w / m.heat_input_w, rel=1e-12)
         # clearances from the collocation points against the dead-centre positions of the summary (cold
         # branch = the column's first branch, whose level is the column displacement x)

@@ -6,17 +6,19 @@ schedule structure) for all designs, and the stable cycles it has found:
 
 1. the design is checked (:meth:`DesignSpace.check`: bounds and the engine file's rules); an invalid
    design is the verdict ``invalid_design`` with the rule it broke;
-2. **warm start**: the start state of the cycle of the nearest design already solved with a stable
-   cycle (distance in the unit cube of the design space) starts a short warm-up, followed by the
-   Newton step on the cycle map and the collocation solve (``PeriodicSolver.solve(on_section=True)``);
-   a stable cycle is the answer.  (Continuing the neighbour's collocation solution by Newton directly
-   fails on random designs: they lie too far apart.)  The warm start finds the stable cycle nearest to
-   the neighbour's; an engine with two stable cycles at one design would need time-stepping from its
-   own start to tell which one it reaches;
-3. otherwise the full pipeline of ``periodic_steady_state`` (warm-up, Newton step on the cycle map,
-   event-aligned collocation, Floquet multipliers), with the options of :class:`EvaluatorOptions`: by
-   default IPOPT is not used after Newton fails (it costs up to 300 iterations on a design without a
-   cycle) and a dying engine is recognised early (``PSSOptions.early_death``).
+2. the full pipeline of ``periodic_steady_state`` (warm-up from the engine's start, Newton step on the
+   cycle map, event-aligned collocation, Floquet multipliers) with the options of
+   :class:`EvaluatorOptions`: by default 60 collocation intervals, no IPOPT after Newton fails (it costs
+   up to 300 iterations on a design without a cycle) and early recognition of a dying engine
+   (``PSSOptions.early_death``);
+3. when that fails or finds an unstable cycle, before the time-stepping fallback (hundreds of cycles)
+   decides: a **warm start** from the cycle of the nearest design already solved with a stable cycle
+   (distance in the unit cube of the design space): its start state starts a short warm-up, the Newton
+   step on the cycle map and the collocation solve (``PeriodicSolver.solve(on_section=True)``); a stable
+   cycle found so is the answer.  It finds the stable cycle nearest to the neighbour's: an engine with two
+   stable cycles at one design would need time-stepping from its own start to tell which one it reaches.
+   (As a first attempt for every design the warm start is not faster on random designs: they lie too far
+   apart for the neighbour's state to beat the engine's own start.)
 
 Verdicts: ``stable_cycle``, ``unstable_cycle`` (a periodic solution with a Floquet multiplier outside
 the unit circle: the engine cannot run on it), ``no_cycle`` (no self-sustained cycle: the engine stops),
@@ -43,14 +45,18 @@ VERDICTS = ("stable_cycle", "unstable_cycle", "no_cycle", "invalid_design", "sol
 class EvaluatorOptions:
     """Options of :class:`CycleEvaluator`.
 
-    ``pss``: the periodic solver's options (default: those of ``flpee pss`` with ``ipopt=False`` and
-    ``early_death=True``, see :class:`PSSOptions`); ``warm_start``: continue
-    from the nearest stable design already solved; ``warm_start_max_distance``: only from designs this
-    close (Euclidean distance in the unit cube of the design space; ``inf``: any); ``warm_start_substeps``:
-    sub-steps of the continuation before giving up on it; ``history``: stable cycles kept for warm starts.
+    ``pss``: the periodic solver's options.  Default: those of ``flpee pss`` with 60 collocation intervals
+    instead of 120 (half the Newton cost, for accuracy figures see ``benchmarks/README.md``),
+    ``ipopt=False`` and ``early_death=True`` (:class:`PSSOptions`); pass
+    ``PSSOptions(ipopt=False, early_death=True)`` for the mesh of ``flpee pss``.  ``warm_start``: when the
+    pipeline fails or finds an unstable cycle, try from the nearest stable design already solved before
+    the time-stepping fallback; ``warm_start_max_distance``: only from designs this close (Euclidean
+    distance in the unit cube of the design space; ``inf``: any); ``warm_start_cycles``: warm-up cycles
+    from the neighbour's cycle state before the Newton step on the cycle map; ``history``: stable cycles
+    kept for warm starts.
     """
 
-    pss: PSSOptions = field(default_factory=lambda: PSSOptions(ipopt=False, early_death=True))
+    pss: PSSOptions = field(default_factory=lambda: PSSOptions(n_intervals=60, ipopt=False, early_death=True))
     warm_start: bool = True
     warm_start_max_distance: float = math.inf
     warm_start_cycles: int = 2
@@ -163,12 +169,14 @@ class CycleEvaluator:
             if not check.valid:
                 return CycleMetrics("invalid_design", check.message, design=design)
             p, z = check.p, self.space.to_unit(check.design)
-        result, warm = None, False
-        if self.options.warm_start and self._solved:
-            result = self._warm_start(z, p)
-            warm = result is not None
-        if result is None:
-            result = self.solver.solve(p)
+        result, warm = self.solver.solve(p, fallback=False), False
+        if result.needs_fallback and self.options.warm_start and self._solved:
+            # before the time-stepping fallback (hundreds of cycles), one cheap attempt from the nearest cycle
+            nearby = self._warm_start(z, p)
+            if nearby is not None:
+                result, warm = nearby, True
+        if result.needs_fallback:
+            result = self.solver.fallback(result)
         self.last_result = result
         metrics = metrics_from_result(result, design)
         metrics.warm_start = warm
@@ -189,9 +197,6 @@ class CycleEvaluator:
         near = self._solved[k][1].collocation
         result = self.solver.solve(p, near.x0, near.u[0], on_section=True,
                                    warmup_cycles=self.options.warm_start_cycles)
-        if result.verdict == "no_cycle" and "running down" in result.message:
-            # the early-death evidence (``pss._dying``) holds from any start near a running cycle
-            return result
         if result.verdict != "cycle" or result.stable is not True:
             return None  # the full pipeline from the engine's own start decides
         result.message += f" (warm start from a solved design at distance {distances[k]:.3g})"

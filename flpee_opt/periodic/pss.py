@@ -96,6 +96,12 @@ class PSSResult:
     timings: dict[str, float] = field(default_factory=dict)
     warmup_cycles: int = 0
     problem: CollocationProblem | None = None
+    natural: SimulationResult | None = None  # the warm-up from the engine's start (where a fallback runs on)
+
+    @property
+    def needs_fallback(self) -> bool:
+        """Failed, or an unstable cycle: time-stepping has to decide (``PeriodicSolver.fallback``)."""
+        return self.verdict == "failed" or (self.verdict == "cycle" and self.stable is False)
 
     @property
     def converged(self) -> bool:
@@ -360,18 +366,20 @@ class PeriodicSolver:
 
     def solve(self, p: np.ndarray | None = None, x_start: np.ndarray | None = None,
               u_start: np.ndarray | None = None, on_section: bool = False,
-              warmup_cycles: int | None = None) -> PSSResult:
+              warmup_cycles: int | None = None, fallback: bool = True) -> PSSResult:
         """The cycle at parameter values ``p`` (default the engine file's), warming up from ``x_start``
         (default the engine's initial state) for ``warmup_cycles`` (default ``options.warmup_cycles``).
         ``on_section``: ``x_start`` lies on the Poincare section (e.g. the start state of a cycle found for
         nearby parameter values), so that one warm-up cycle is enough for the Newton step on the cycle map.
         A time-stepping failure (CVODES, a non-finite state, an initial state beyond a physical limit) is the
-        verdict 'failed' with its message, never an exception."""
+        verdict 'failed' with its message, never an exception.  ``fallback=False`` leaves out the
+        time-stepping fallback (a failed or unstable result then has ``needs_fallback``; ``fallback(result)``
+        runs it later, e.g. after a cheaper attempt)."""
         p = self.engine.p_values.copy() if p is None else np.asarray(p, dtype=float)
         timings: dict[str, float] = {}
         cycles = self.options.warmup_cycles if warmup_cycles is None else warmup_cycles
         try:
-            return self._solve(p, x_start, u_start, timings, on_section, cycles)
+            return self._solve(p, x_start, u_start, timings, on_section, cycles, fallback)
         except SimulationError as exc:
             return PSSResult("failed", f"time-stepping failed: {exc}", self.engine, p, timings=timings)
 
@@ -381,7 +389,7 @@ class PeriodicSolver:
         return resolve(previous, p, self.options, max_substeps=max_substeps, last_resort=last_resort)
 
     def _solve(self, p: np.ndarray, x_start: np.ndarray | None, u_start: np.ndarray | None,
-               timings: dict[str, float], on_section: bool, m: int) -> PSSResult:
+               timings: dict[str, float], on_section: bool, m: int, fallback: bool) -> PSSResult:
         engine, options = self.engine, self.options
         t0 = time.perf_counter()
         sim = self.lean_simulator(p)
@@ -463,28 +471,46 @@ class PeriodicSolver:
                                     method="auto" if options.ipopt else "newton")
             if first and result.verdict == "cycle":
                 result.message += f" (after the map steps failed: {first})"
-        unstable = result.verdict == "cycle" and result.stable is False
-        if (result.verdict == "failed" or unstable) and options.fallback_cycles > 0:
-            # an unstable cycle is not one the engine can run on: the warm-up may have stopped short of the
-            # attractor (e.g. before the tank reached the discharge pressure), so let time-stepping decide:
-            # run on along the engine's own trajectory (not from an extrapolated state, which may lie on the
-            # far side of an unstable cycle) until periodic or dead
-            first = result.message
-            t0 = time.perf_counter()
+        result.natural = natural
+        if fallback and result.needs_fallback:
+            result = self.fallback(result)
+        return result
+
+    def fallback(self, result: PSSResult) -> PSSResult:
+        """The time-stepping fallback of a failed or unstable collocation result (``result.needs_fallback``):
+        the engine's own simulator runs on along the engine's own trajectory (``result.natural``; not from an
+        extrapolated state, which may lie on the far side of an unstable cycle) until periodic or dead, for
+        at most ``fallback_cycles``, and decides the verdict.  An unstable cycle is not one the engine can run
+        on: the warm-up may have stopped short of the attractor (e.g. before the tank reached the discharge
+        pressure).  Returns ``result`` itself when there is nothing to do."""
+        options, engine, p = self.options, self.engine, result.p
+        natural = result.natural
+        if not result.needs_fallback or natural is None or options.fallback_cycles <= 0:
+            return result
+        timings, cycles, first = result.timings, result.warmup_cycles, result.message
+        t0 = time.perf_counter()
+        try:
             # the verdict is the engine's own time-stepping, at its own tolerances (the lean simulator's
             # periodicity test is not reliable at rtol 1e-5)
-            longer = self.accurate_simulator(p).run(until_periodic=True, max_cycles=options.fallback_cycles, keep_cycles=1,
-                                  x0=natural.x_final, u0=natural.u_final, start_on_section=True)
+            longer = self.accurate_simulator(p).run(until_periodic=True, max_cycles=options.fallback_cycles,
+                                                    keep_cycles=1, x0=natural.x_final, u0=natural.u_final,
+                                                    start_on_section=True)
+        except SimulationError as exc:
+            result.message += f" (time-stepping fallback failed: {exc})"
+            return result
+        finally:
             timings["fallback_s"] = time.perf_counter() - t0
-            cycles += longer.cycles
-            if longer.status in ("no_cycle", "stopped"):
-                return PSSResult("no_cycle", f"no self-sustained cycle: {longer.message} (collocation had failed: "
-                                 f"{result.message})", engine, p, timings=timings, warmup=longer, warmup_cycles=cycles)
-            if longer.status == "periodic":
-                result = solve_from_run(engine, p, sim, longer, options, timings, cycles, fine,
-                                        method="auto" if options.ipopt else "newton")
-                result.message += (f" (after a fallback of {longer.cycles} time-stepping cycles; first attempt: "
-                                   f"{first})")
+        cycles += longer.cycles
+        if longer.status in ("no_cycle", "stopped"):
+            return PSSResult("no_cycle", f"no self-sustained cycle: {longer.message} (collocation had failed: "
+                             f"{first})", engine, p, timings=timings, warmup=longer, warmup_cycles=cycles)
+        if longer.status == "periodic":
+            try:
+                result = solve_from_run(engine, p, self.lean_simulator(p), longer, options, timings, cycles,
+                                        self.fine, method="auto" if options.ipopt else "newton")
+            except SimulationError as exc:
+                return PSSResult("failed", f"time-stepping failed: {exc}", engine, p, timings=timings)
+            result.message += f" (after a fallback of {longer.cycles} time-stepping cycles; first attempt: {first})"
         return result
 
 
