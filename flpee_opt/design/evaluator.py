@@ -12,13 +12,10 @@ schedule structure) for all designs, and the stable cycles it has found:
    up to 300 iterations on a design without a cycle) and early recognition of a dying engine
    (``PSSOptions.early_death``);
 3. when that fails or finds an unstable cycle, before the time-stepping fallback (hundreds of cycles)
-   decides: a **warm start** from the cycle of the nearest design already solved with a stable cycle
-   (distance in the unit cube of the design space): its start state starts a short warm-up, the Newton
-   step on the cycle map and the collocation solve (``PeriodicSolver.solve(on_section=True)``); a stable
-   cycle found so is the answer.  It finds the stable cycle nearest to the neighbour's: an engine with two
-   stable cycles at one design would need time-stepping from its own start to tell which one it reaches.
-   (As a first attempt for every design the warm start is not faster on random designs: they lie too far
-   apart for the neighbour's state to beat the engine's own start.)
+   decides: a **warm start** of the slow states from the nearest design already solved with a stable
+   cycle (distance in the unit cube of the design space; ``CycleEvaluator._warm_start``); a stable cycle
+   found so is the answer.  (Starting every design from its neighbour's cycle is not faster on random
+   designs: they lie too far apart, and a neighbour's stroke can even overshoot the new cylinders.)
 
 Verdicts: ``stable_cycle``, ``unstable_cycle`` (a periodic solution with a Floquet multiplier outside
 the unit circle: the engine cannot run on it), ``no_cycle`` (no self-sustained cycle: the engine stops),
@@ -52,7 +49,7 @@ class EvaluatorOptions:
     pipeline fails or finds an unstable cycle, try from the nearest stable design already solved before
     the time-stepping fallback; ``warm_start_max_distance``: only from designs this close (Euclidean
     distance in the unit cube of the design space; ``inf``: any); ``warm_start_cycles``: warm-up cycles
-    from the neighbour's cycle state before the Newton step on the cycle map; ``history``: stable cycles
+    from the warm-start state before the Newton step on the cycle map; ``history``: stable cycles
     kept for warm starts.
     """
 
@@ -134,6 +131,9 @@ class CycleEvaluator:
         self.space = space
         self.options = options or EvaluatorOptions()
         self.solver = PeriodicSolver(engine, self.options.pss)
+        # the slow states: mass and temperature of the gas spaces of fixed volume (buffer tank, heater)
+        self._slow = [engine.state_index(f"{c.name}.{q}") for c in engine.config.chambers if c.volume is not None
+                      for q in ("m", "T")]
         self._solved: list[tuple[np.ndarray, PSSResult]] = []  # (unit-cube point, stable result)
         self.n_evaluations = 0
         self.last_result: PSSResult | None = None  # the periodic solver's result of the last evaluation
@@ -172,7 +172,7 @@ class CycleEvaluator:
         result, warm = self.solver.solve(p, fallback=False), False
         if result.needs_fallback and self.options.warm_start and self._solved:
             # before the time-stepping fallback (hundreds of cycles), one cheap attempt from the nearest cycle
-            nearby = self._warm_start(z, p)
+            nearby = self._warm_start(z, p, result)
             if nearby is not None:
                 result, warm = nearby, True
         if result.needs_fallback:
@@ -186,20 +186,30 @@ class CycleEvaluator:
                 del self._solved[0]
         return metrics
 
-    def _warm_start(self, z: np.ndarray, p: np.ndarray) -> PSSResult | None:
-        """The cycle from the nearest stable design already solved: its cycle's start state (on the Poincare
-        section) starts a warm-up of ``warm_start_cycles``, then the Newton step on the cycle map and the collocation solve
-        of the full pipeline.  None (the cold pipeline decides) unless that gives a stable cycle."""
+    def _warm_start(self, z: np.ndarray, p: np.ndarray, failed: PSSResult) -> PSSResult | None:
+        """A second attempt at a design whose pipeline failed or found an unstable cycle, before the
+        time-stepping fallback: the slow states (mass and temperature of the fixed-volume gas spaces: the
+        buffer tank and the heater, hundreds of cycles to settle, and independent of the columns' geometry)
+        are taken from the cycle of the nearest stable design already solved, the others from the engine's
+        own warm-up at its section; a short warm-up, the Newton step on the cycle map and the collocation
+        solve follow.  A typical case: the warm-up stopped with the tank below the relief pressure, and
+        Newton found the unstable cycle with the discharge valve shut; from the neighbour's tank state the
+        stable cycle is found.  None (time-stepping decides) unless that gives a stable cycle."""
+        natural = failed.natural
+        if natural is None or len(natural.sections) < 1:
+            return None
         distances = [float(np.linalg.norm(zz - z)) if zz.size else 0.0 for zz, _ in self._solved]
         k = int(np.argmin(distances))
         if distances[k] > self.options.warm_start_max_distance:
             return None
-        near = self._solved[k][1].collocation
-        result = self.solver.solve(p, near.x0, near.u[0], on_section=True,
-                                   warmup_cycles=self.options.warm_start_cycles)
+        x = natural.sections[-1][1].copy()
+        x[self._slow] = self._solved[k][1].collocation.x0[self._slow]
+        result = self.solver.solve(p, x, natural.u_final, on_section=True, warmup_cycles=self.options.warm_start_cycles,
+                                   fallback=False)
         if result.verdict != "cycle" or result.stable is not True:
-            return None  # the full pipeline from the engine's own start decides
-        result.message += f" (warm start from a solved design at distance {distances[k]:.3g})"
+            return None
+        result.message += (f" (second attempt with the buffer-tank and heater states of the solved design at distance "
+                           f"{distances[k]:.3g}, after: {failed.message})")
         return result
 
 

@@ -43,6 +43,7 @@ class CondensedNewton:
         # is then a dense matrix, cheap to hand to numpy
         point = ca.Function("point", [xs, us, ps], [f, ca.vertcat(*jac.nonzeros())])
         self._point_map = point.map(n_pts)
+        self._f_map = ca.Function("point_f", [xs, us, ps], [f]).map(n_pts)  # residual only (line search)
         rows_b, cols_b = jac.sparsity().get_triplet()
         rows_b, cols_b = np.asarray(rows_b), np.asarray(cols_b)
         nnz_b = rows_b.size
@@ -77,6 +78,7 @@ class CondensedNewton:
         end_expr = ca.vertcat(*g_end)
         end_jac = ca.jacobian(end_expr, w)
         self._end_fn = ca.Function("end", [w, P], [end_expr, end_jac])
+        self._end_g = ca.Function("end_g", [w, P], [end_expr])
         # the residual in numpy from the same constant matrices (``residual`` is the CasADi reference)
         self._A0_T, self._A1_T, self._D1_T = (A.T.tocsr() for A in (A0, A1, D1))
         self._D0 = D0
@@ -97,23 +99,32 @@ class CondensedNewton:
         self._J_data_const = np.bincount(where[:const.nnz], weights=const.data, minlength=keys.size)
         self._condensing = self._condensing_plan()
 
-    def _evaluate(self, w: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _evaluate(self, w: np.ndarray, p: np.ndarray, jacobian: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
         """Residual g(w, p) and the nonzeros of dg/dw on the fixed pattern (``_J_indices``, ``_J_indptr``),
-        from one mapped evaluation of f and df/dx at the collocation points (square problems)."""
+        from one mapped evaluation of f and df/dx at the collocation points (square problems); with
+        ``jacobian=False`` the residual alone (f only: a rejected line-search trial needs no Jacobian)."""
         nx, K, d = self.nx, self.K, self.degree
         n_X, n_C = nx * (K + 1), nx * K * d
         X = w[:n_X].reshape(K + 1, nx).T
         XC = w[n_X:n_X + n_C].reshape(K * d, nx).T
         theta = w[n_X + n_C:n_X + n_C + self.schedule.n_phases]
-        F, JF = self._point_map(XC, self._U_dm, p)
+        if jacobian:
+            F, JF = self._point_map(XC, self._U_dm, p)
+        else:
+            F = self._f_map(XC, self._U_dm, p)
         F = np.asarray(F)
         h_points = self._h_factor * theta[self._phase_of_point]  # interval length at every point
         X_starts = X[:, :K]
         g_coll = (self._A0_T @ X_starts.T).T + (self._A1_T @ XC.T).T - F * h_points[None, :]
         g_cont = X[:, 1:] - self._D0 * X_starts - (self._D1_T @ XC.T).T
-        g_end, J_end = self._end_fn(w, p)
+        if jacobian:
+            g_end, J_end = self._end_fn(w, p)
+        else:
+            g_end = self._end_g(w, p)
         g = np.concatenate([g_coll.ravel(order="F"), g_cont.ravel(order="F"), np.asarray(g_end).ravel(),
                             X[:, K] - X[:, 0]])
+        if not jacobian:
+            return g, None
         jf = np.asarray(JF).ravel(order="F")
         vals = np.concatenate([-np.repeat(h_points, jf.size // h_points.size) * jf,
                                -(F * self._h_factor[None, :]).ravel(order="F"), np.asarray(J_end.nonzeros())])
@@ -280,14 +291,17 @@ class CondensedNewton:
             if not np.all(np.isfinite(dw)):
                 return w, "Newton_Nonfinite_Step", it, False
             alpha = 1.0
-            for _ in range(21):
+            for trial in range(21):
                 # a step beyond a bound (a phase duration or a mass through zero) is bent to halve the
                 # distance to that bound instead of cutting the whole step (which would stall Newton)
                 w_try = w + alpha * dw
                 w_try[bounded] = np.maximum(w_try[bounded], lb[bounded] + 0.5 * (w[bounded] - lb[bounded]))
-                g_try, data_try = self._evaluate(w_try, p)
+                # the full step usually passes: evaluate its Jacobian with it; shortened trials residual first
+                g_try, data_try = self._evaluate(w_try, p, jacobian=trial == 0)
                 merit_try = float(g_try @ g_try)
                 if np.isfinite(merit_try) and merit_try <= (1.0 - 2e-4 * alpha) * merit:
+                    if data_try is None:
+                        g_try, data_try = self._evaluate(w_try, p)
                     break
                 alpha *= 0.5
             else:
