@@ -6,16 +6,27 @@ schedule structure) for all designs, and the stable cycles it has found:
 
 1. the design is checked (:meth:`DesignSpace.check`: bounds and the engine file's rules); an invalid
    design is the verdict ``invalid_design`` with the rule it broke;
-2. the full pipeline of ``periodic_steady_state`` (warm-up from the engine's start, Newton step on the
-   cycle map, event-aligned collocation, Floquet multipliers) with the options of
-   :class:`EvaluatorOptions`: by default 60 collocation intervals, no IPOPT after Newton fails (it costs
-   up to 300 iterations on a design without a cycle) and early recognition of a dying engine
+2. **warm start of the slow states**: the pipeline of ``periodic_steady_state`` (warm-up, Newton step on
+   the cycle map, event-aligned collocation, Floquet multipliers) runs from the engine's own initial
+   state, except for the slow states -- mass and temperature of the gas spaces of fixed volume, the
+   buffer tank and the heater, which take hundreds of cycles to settle and do not depend on the columns'
+   geometry -- taken from the cycle of the nearest design already solved with a stable cycle (distance
+   in the unit cube of the design space).  The warm-up then starts near the operating pressure and the
+   collocation converges in a few Newton iterations (on the 50 random U-engine designs of the benchmark:
+   median Newton time 0.022 s instead of 0.084 s).  If that gives no cycle, the pipeline runs again from
+   the engine's own start, which decides;
+3. options (:class:`EvaluatorOptions`): by default 60 collocation intervals, no IPOPT after Newton fails
+   (it costs up to 300 iterations on a design without a cycle) and early recognition of a dying engine
    (``PSSOptions.early_death``);
-3. when that fails or finds an unstable cycle, before the time-stepping fallback (hundreds of cycles)
-   decides: a **warm start** of the slow states from the nearest design already solved with a stable
-   cycle (distance in the unit cube of the design space; ``CycleEvaluator._warm_start``); a stable cycle
-   found so is the answer.  (Starting every design from its neighbour's cycle is not faster on random
-   designs: they lie too far apart, and a neighbour's stroke can even overshoot the new cylinders.)
+4. when the pipeline fails or finds an unstable cycle, before the time-stepping fallback (hundreds of
+   cycles) decides: one more attempt from the engine's own warm-up with the neighbour's slow states
+   (``CycleEvaluator._warm_start``).  Design #14 of the benchmark is the case: its warm-up stops with the
+   tank below the relief pressure and Newton finds the unstable cycle with the discharge valve shut.
+
+Starting a design from its neighbour's whole cycle state is not faster: random designs lie too far apart,
+and a neighbour's stroke can overshoot the new cylinders.  A warm start finds the stable cycle nearest to
+the neighbour's operating point: an engine with two stable cycles at one design would need time-stepping
+from its own start to tell which one it reaches.
 
 Verdicts: ``stable_cycle``, ``unstable_cycle`` (a periodic solution with a Floquet multiplier outside
 the unit circle: the engine cannot run on it), ``no_cycle`` (no self-sustained cycle: the engine stops),
@@ -45,9 +56,8 @@ class EvaluatorOptions:
     ``pss``: the periodic solver's options.  Default: those of ``flpee pss`` with 60 collocation intervals
     instead of 120 (half the Newton cost, for accuracy figures see ``benchmarks/README.md``),
     ``ipopt=False`` and ``early_death=True`` (:class:`PSSOptions`); pass
-    ``PSSOptions(ipopt=False, early_death=True)`` for the mesh of ``flpee pss``.  ``warm_start``: when the
-    pipeline fails or finds an unstable cycle, try from the nearest stable design already solved before
-    the time-stepping fallback; ``warm_start_max_distance``: only from designs this close (Euclidean
+    ``PSSOptions(ipopt=False, early_death=True)`` for the mesh of ``flpee pss``.  ``warm_start``: the slow states from
+    the nearest stable design already solved (module docstring, steps 2 and 4); ``warm_start_max_distance``: only from designs this close (Euclidean
     distance in the unit cube of the design space; ``inf``: any); ``warm_start_cycles``: warm-up cycles
     from the warm-start state before the Newton step on the cycle map; ``history``: stable cycles
     kept for warm starts.
@@ -169,7 +179,14 @@ class CycleEvaluator:
             if not check.valid:
                 return CycleMetrics("invalid_design", check.message, design=design)
             p, z = check.p, self.space.to_unit(check.design)
-        result, warm = self.solver.solve(p, fallback=False), False
+        result, warm = None, False
+        if self.options.warm_start and self._solved:
+            # the engine's own start, with the slow states (buffer tank, heater) of the nearest solved cycle
+            x0 = np.asarray(self.engine.initial_state(p)).ravel()
+            x0[self._slow] = self._solved[self._nearest(z)][1].collocation.x0[self._slow]
+            result, warm = self.solver.solve(p, x0, fallback=False), True
+        if result is None or result.verdict != "cycle":
+            result, warm = self.solver.solve(p, fallback=False), False  # from the engine's own start
         if result.needs_fallback and self.options.warm_start and self._solved:
             # before the time-stepping fallback (hundreds of cycles), one cheap attempt from the nearest cycle
             nearby = self._warm_start(z, p, result)
@@ -186,6 +203,12 @@ class CycleEvaluator:
                 del self._solved[0]
         return metrics
 
+    def _nearest(self, z: np.ndarray) -> int:
+        """Index of the solved stable design nearest to the unit-cube point ``z``."""
+        if not z.size:
+            return len(self._solved) - 1
+        return int(np.argmin([float(np.linalg.norm(zz - z)) for zz, _ in self._solved]))
+
     def _warm_start(self, z: np.ndarray, p: np.ndarray, failed: PSSResult) -> PSSResult | None:
         """A second attempt at a design whose pipeline failed or found an unstable cycle, before the
         time-stepping fallback: the slow states (mass and temperature of the fixed-volume gas spaces: the
@@ -198,9 +221,9 @@ class CycleEvaluator:
         natural = failed.natural
         if natural is None or len(natural.sections) < 1:
             return None
-        distances = [float(np.linalg.norm(zz - z)) if zz.size else 0.0 for zz, _ in self._solved]
-        k = int(np.argmin(distances))
-        if distances[k] > self.options.warm_start_max_distance:
+        k = self._nearest(z)
+        distance = float(np.linalg.norm(self._solved[k][0] - z)) if z.size else 0.0
+        if distance > self.options.warm_start_max_distance:
             return None
         x = natural.sections[-1][1].copy()
         x[self._slow] = self._solved[k][1].collocation.x0[self._slow]
@@ -209,7 +232,7 @@ class CycleEvaluator:
         if result.verdict != "cycle" or result.stable is not True:
             return None
         result.message += (f" (second attempt with the buffer-tank and heater states of the solved design at distance "
-                           f"{distances[k]:.3g}, after: {failed.message})")
+                           f"{distance:.3g}, after: {failed.message})")
         return result
 
 
