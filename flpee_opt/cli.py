@@ -467,6 +467,9 @@ def pss(
     floquet: Annotated[bool, typer.Option(help="Floquet multipliers (stability) from the collocation equations")] = True,
     shooting_check: Annotated[bool, typer.Option(help="Cross-check by Newton shooting on the exact flow "
                                                       "(CVODES sensitivities; ~1-3 s more)")] = False,
+    sensitivities: Annotated[bool, typer.Option(help="d(net power, efficiency, period)/d(every parameter) from "
+                                                     "one solve of the collocation system: sensitivities.csv "
+                                                     "and .png")] = False,
     plots: Annotated[bool, typer.Option(help="Write PNG plots")] = True,
     verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Show the solver's iterations")] = False,
 ) -> None:
@@ -483,6 +486,9 @@ def pss(
     opts.output_dir("--out", out)
     if sweep is not None:
         sweep_syntax(opts, sweep)
+        if sensitivities:
+            opts.problem("--sensitivities", "is for one cycle, not a --sweep (run it at the point of interest)",
+                         sensitivities)
     opts.done()
     config, engine = load_engine(model, set_, params)
     if not config.columns:
@@ -511,6 +517,8 @@ def pss(
                 works = {k: v.get("indicated_work_j") for k, v in summary["chambers"].items()
                          if "indicated_work_j" in v}
                 plot_pv_loops(engine, y, folder.path / "pv_loops.png", works)
+            if sensitivities:
+                _write_sensitivities(result, folder.path, plots)
         out_dir = folder.commit(summary)
     if result.cycle is not None:
         _print_summary(summary, out_dir)
@@ -526,6 +534,25 @@ def pss(
                    + "\n  hint: simulate the engine ('flpee simulate --until-periodic') to see whether it runs; "
                    "more --intervals or a longer warm-up help a cycle the solver misses")
         raise typer.Exit(1)
+
+
+def _write_sensitivities(result, out_dir: Path, plots: bool) -> None:
+    """sensitivities.csv (every parameter: value, derivative and elasticity of net power, efficiency and
+    period) and sensitivities.png (the largest elasticities of net power and efficiency)."""
+    import pandas as pd
+
+    sens = result.sensitivities()
+    pd.DataFrame(sens.rows()).to_csv(out_dir / "sensitivities.csv", index=False, float_format="%.9g")
+    if plots:
+        from .plots import plot_sensitivities
+
+        plot_sensitivities(sens, out_dir / "sensitivities.png", title=f"{result.engine.config.name}: elasticities")
+    table = Table(title="largest elasticities of the net power (relative change per relative change)")
+    table.add_column("parameter")
+    table.add_column("d ln P / d ln p", justify="right")
+    for path, value in sens.largest("net_power_w", 10):
+        table.add_row(path, f"{value:+.3f}")
+    console.print(table)
 
 
 def sweep_syntax(opts: Options, text: str) -> None:

@@ -111,3 +111,21 @@ def plot_sweep(frame, path: str, out: Path) -> None:
     fig.tight_layout()
     fig.savefig(out, dpi=110)
     plt.close(fig)
+
+
+def plot_sensitivities(sens, path: Path, title: str = "", n: int = 12) -> None:
+    """Horizontal bars of the ``n`` largest elasticities (d ln m / d ln p) of net power and efficiency."""
+    figures = [f for f in ("net_power_w", "efficiency") if f in sens.derivatives]
+    fig, axes = plt.subplots(1, len(figures), figsize=(6.5 * len(figures), 0.35 * n + 1.5), squeeze=False)
+    for ax, figure in zip(axes[0], figures, strict=True):
+        largest = sens.largest(figure, n)[::-1]
+        ax.barh([name for name, _ in largest], [value for _, value in largest],
+                color=["tab:red" if value < 0 else "tab:blue" for _, value in largest])
+        ax.axvline(0.0, color="k", lw=0.8)
+        ax.set_xlabel(f"elasticity of {figure}  (d ln m / d ln p)")
+        ax.tick_params(axis="y", labelsize=8)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -215,6 +215,9 @@ class CollocationProblem(CondensedNewton, CycleLinearisation):
         self._unpack = ca.Function("unpack", [w], [X, XC, theta, Z])
         self._q = ca.Function("q", [w, P], [q_intervals])
         self._g_fn = ca.Function("g", [w, P], [g])
+        # the symbolic NLP pieces that the parametric sensitivities differentiate (``sensitivity.py``)
+        self._sym = {"w": w, "P": P, "g": g, "q_cycle": q_cycle, "period": period}
+        self._sensitivity_fn: ca.Function | None = None
         self._newton_setup(engine, S, A0, A1, D1, D[0], g_end, w, P)
 
         # bounds: durations non-negative, masses and temperatures positive, free parameters in range

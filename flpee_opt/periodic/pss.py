@@ -98,6 +98,15 @@ class PSSResult:
     problem: CollocationProblem | None = None
     natural: SimulationResult | None = None  # the warm-up from the engine's start (where a fallback runs on)
 
+    def sensitivities(self):
+        """d(net power, efficiency, period)/d(every parameter) at this cycle, from one solve of the
+        collocation system (:func:`~flpee_opt.periodic.sensitivity.cycle_sensitivities`)."""
+        from .sensitivity import cycle_sensitivities
+
+        if self.verdict != "cycle" or self.problem is None or self.collocation is None:
+            raise ValueError(f"no cycle to differentiate ({self.verdict}: {self.message})")
+        return cycle_sensitivities(self.problem, self.collocation)
+
     @property
     def needs_fallback(self) -> bool:
         """Failed, or an unstable cycle: time-stepping has to decide (``PeriodicSolver.fallback``)."""
