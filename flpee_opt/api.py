@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from .config import _flatten_overlay, load_model, load_raw, override_items
+from .config import load_model, overlay_items, override_items
 from .model import Engine, build_engine
 from .periodic.pss import PeriodicSolver, PSSOptions, PSSResult
 from .periodic.sweep import SweepSpec, pss_sweep
@@ -47,8 +47,7 @@ def load_engine(path: str | Path, set: dict[str, Any] | list[str] | None = None,
     files = [params] if isinstance(params, (str, Path)) else list(params or [])
     items: list[tuple[str, Any]] = []
     for overlay in files:
-        data = load_raw(overlay)
-        items += list(_flatten_overlay(data.get("parameters", data)).items())
+        items += overlay_items(overlay)
     items += override_items(set)
     engine = build_engine(load_model(path, dict(items) if items else None))
     engine.source = Path(path).resolve()

@@ -601,13 +601,19 @@ def load_model(
     """Load and validate an engine file, applying ``--params`` overlay files then ``--set`` overrides."""
     raw = copy.deepcopy(load_raw(path))
     for overlay in params_files or []:
-        data = load_raw(overlay)
-        for key, value in _flatten_overlay(data.get("parameters", data)).items():
+        for key, value in overlay_items(overlay):
             apply_override(raw, key, value)
     items = _override_items(overrides)
     for key, value in items:
         apply_override(raw, key, value)
     return build_model(raw, source=str(path), overrides=items)
+
+
+def overlay_items(path: str | Path) -> list[tuple[str, Any]]:
+    """The (dotted path, value) pairs of a ``--params`` overlay file: a mapping of parameter paths, nested
+    or dotted, optionally under ``parameters:`` (e.g. the ``calibrated.yaml`` of a calibration)."""
+    data = load_raw(path)
+    return list(_flatten_overlay(data.get("parameters", data)).items())
 
 
 def _flatten_overlay(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:

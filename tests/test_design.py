@@ -171,3 +171,14 @@ def test_dying_design_is_no_cycle_like_time_stepping(engine, space):
     p = space.check(design).p
     run = warmup_simulator(engine, p, fl.PSSOptions()).run(until_periodic=True, max_cycles=600)
     assert run.status == "no_cycle", run.message
+
+
+def test_load_engine_overlays_and_sets_like_the_command_line(tmp_path):
+    overlay = tmp_path / "calibrated.yaml"
+    overlay.write_text("parameters:\n  columns.main.friction.dry_force: 0.7 N\n  chambers:\n    tank:\n      volume: 2 L\n")
+    engine = fl.load_engine(U_ENGINE, set=["valves.exhaust.open.delay=3 ms"], params=overlay)
+    reference = build_engine(load_model(U_ENGINE, ["valves.exhaust.open.delay=3 ms"], [overlay]))
+    np.testing.assert_array_equal(engine.p_values, reference.p_values)
+    assert engine.param_value("columns.main.friction.dry_force") == 0.7
+    assert engine.param_value("chambers.tank.volume") == pytest.approx(2e-3, rel=1e-12)
+    assert engine.source == U_ENGINE.resolve() and len(engine.overrides) == 3
