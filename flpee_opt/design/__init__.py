@@ -4,6 +4,8 @@
   its YAML schema :class:`DesignSpaceSpec`, shared by the design study files
 * :mod:`.evaluator` - :class:`CycleEvaluator` (one design in, :class:`CycleMetrics` out; solvers and solved
   cycles kept across calls)
+* :mod:`.study`     - design studies from YAML study files with Optuna (:class:`Study`, ``flpee study``); the
+  report in :mod:`.study_report`
 """
 
 from .evaluator import VERDICTS, CycleEvaluator, CycleMetrics, EvaluatorOptions, metrics_from_result
@@ -17,7 +19,8 @@ from .space import (
                     load_design_spec,
                     space_from_file,
 )
+from .study import Study, StudyFileError, StudySpec, load_study
 
 __all__ = ["VERDICTS", "CycleEvaluator", "CycleMetrics", "DesignCheck", "DesignError", "DesignSpace",
-           "DesignSpaceSpec", "DesignVariable", "EvaluatorOptions", "VariableSpec", "load_design_spec",
-           "metrics_from_result", "space_from_file"]
+           "DesignSpaceSpec", "DesignVariable", "EvaluatorOptions", "Study", "StudyFileError", "StudySpec",
+           "VariableSpec", "load_design_spec", "load_study", "metrics_from_result", "space_from_file"]

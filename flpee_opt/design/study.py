@@ -1,0 +1,661 @@
+"""Design studies from YAML study files with Optuna: objectives, constraints, samplers, resumable parallel runs.
+
+A study file (``flpee study run STUDY.yaml``)::
+
+    engine: ../models/u_engine.yaml        # relative to the study file
+    name: pareto_u_power_efficiency        # optional; default: the file's stem
+    design:                                # the shared design-space schema (flpee_opt.design.space)
+      variables: {diameter: {paths: [...], lower: 30 mm, upper: 50 mm}, ...}
+      fixed: {}
+    objectives:                            # one or more
+      - {metric: net_power_w, direction: maximize}
+      - {metric: efficiency, direction: maximize}
+    constraints:                           # feasible: min <= metric <= max (unit strings allowed)
+      - {metric: min_clearance_m, min: 5 mm}
+      - {metric: spectral_radius, max: 0.98}   # a stability margin (a stable cycle is always required)
+    sampler: {name: tpe, seed: 0, options: {n_startup_trials: 8}}   # tpe, nsga2, nsga3, random, cmaes, qmc, gp
+    n_trials: 60                           # total over all workers and restarts
+    timeout: 20 min                        # wall time of one run (optional)
+    trial_timeout: 60 s                    # time limit of one design (optional)
+    baseline: true                         # the engine file's design is trial 0
+
+Metrics (:data:`METRICS`): the scalar figures of :class:`CycleMetrics` (``net_power_w``, ``efficiency``,
+``frequency_hz``, ``period_s``, ``heat_input_w``, ``pneumatic_power_w``, ``generator_power_w``,
+``delivered_mass_flow_kg_s``, ``spectral_radius``, ``min_clearance_m``), per-entry figures as
+``stroke_m.<column>``, ``clearance_head_m.<branch>``, ``clearance_bottom_m.<branch>``,
+``pressure_min_pa.<chamber>``, ``pressure_max_pa.<chamber>``, and two derived from the design's parameters:
+``water_volume_m3`` (liquid at rest: branch areas times rest levels plus segment areas times lengths) and
+``swept_volume_m3`` (per column the stroke of the first branch's level times its area, summed).
+
+Trials: every trial is one :meth:`CycleEvaluator.evaluate` in a worker process (one evaluator per process,
+reused by all its trials).  Verdict, message, metrics, method, iterations and wall time are trial user
+attributes.  A stable cycle is a COMPLETE trial with its objective values and its constraint values
+(``metric - max``, ``min - metric``: <= 0 is satisfied) given to the sampler's constraints API; an unstable
+cycle is COMPLETE with its figures and one more violated constraint (``spectral_radius - 1``); a design
+without figures (``no_cycle``, ``invalid_design``, ``solver_failed``, over the per-trial time limit) is a
+PRUNED trial with the verdict and the reason.  Feasible = stable cycle and every constraint satisfied.
+
+Storage: an Optuna ``JournalStorage`` with a ``JournalFileBackend`` at ``OUT/journal.log`` (open it with
+``optuna-dashboard OUT/journal.log``), or any Optuna storage URL.  ``jobs`` worker processes share it;
+each takes a trial under a file lock only while the trials finished or running are fewer than
+``n_trials``, so the total is exact.  Resume: the same command continues the study; trials left RUNNING by
+a killed run are marked FAIL and their parameters are enqueued again (the count does not include FAIL).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import math
+import multiprocessing
+import os
+import signal
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from ..config import format_pydantic_errors, read_yaml_mapping
+from ..units import UnitError, to_si
+from .space import DesignError, DesignSpace, DesignSpaceSpec
+
+SCALAR_METRICS = ("net_power_w", "efficiency", "frequency_hz", "period_s", "heat_input_w", "pneumatic_power_w",
+                  "generator_power_w", "delivered_mass_flow_kg_s", "spectral_radius", "min_clearance_m")
+ENTRY_METRICS = ("stroke_m", "clearance_head_m", "clearance_bottom_m", "pressure_min_pa", "pressure_max_pa")
+DERIVED_METRICS = ("water_volume_m3", "swept_volume_m3")
+METRICS = SCALAR_METRICS + DERIVED_METRICS
+SAMPLERS = ("tpe", "nsga2", "nsga3", "random", "cmaes", "qmc", "gp")
+_DIMENSIONS = {"_w": "power", "_hz": "dimensionless", "_s": "time", "_m": "length", "_m3": "volume", "_pa": "pressure",
+               "_kg_s": "mass_flow"}
+JOURNAL = "journal.log"
+REPORT_FILES = ("trials.csv", "pareto.csv", "pareto.png", "study.json")
+
+
+class StudyFileError(DesignError):
+    """A study file is invalid (exit code 2); the message names the field, the value and what is allowed."""
+
+
+# --------------------------------------------------------------------------------------------------
+# the study file schema
+# --------------------------------------------------------------------------------------------------
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+def _metric_problem(metric: str) -> str | None:
+    if metric in METRICS:
+        return None
+    head, _, entry = metric.partition(".")
+    if head in ENTRY_METRICS and entry:
+        return None
+    return (f"unknown metric {metric!r} (allowed: {', '.join(METRICS)}, or {', '.join(e + '.<name>' for e in ENTRY_METRICS)})")
+
+
+def metric_dimension(metric: str) -> str:
+    head = metric.partition(".")[0]
+    if head == "frequency_hz":
+        return "dimensionless"  # Hz has no dimension of its own in flpee_opt.units; bare numbers only
+    for suffix in sorted(_DIMENSIONS, key=len, reverse=True):
+        if head.endswith(suffix):
+            return _DIMENSIONS[suffix]
+    return "dimensionless"
+
+
+class ObjectiveSpec(_Strict):
+    """One objective: a metric and its direction."""
+
+    metric: str
+    direction: Literal["maximize", "minimize"]
+
+    @field_validator("metric")
+    @classmethod
+    def _known(cls, value: str) -> str:
+        problem = _metric_problem(value)
+        if problem:
+            raise ValueError(problem)
+        return value
+
+
+class ConstraintSpec(_Strict):
+    """A constraint ``min <= metric <= max`` (bounds as bare SI numbers or unit strings)."""
+
+    metric: str
+    min: float | str | None = None
+    max: float | str | None = None
+
+    @field_validator("metric")
+    @classmethod
+    def _known(cls, value: str) -> str:
+        problem = _metric_problem(value)
+        if problem:
+            raise ValueError(problem)
+        return value
+
+    def bounds(self) -> tuple[float | None, float | None]:
+        dim = metric_dimension(self.metric)
+        return (None if self.min is None else to_si(self.min, dim), None if self.max is None else to_si(self.max, dim))
+
+
+class SamplerSpec(_Strict):
+    """The Optuna sampler: its name, seed and keyword options."""
+
+    name: Literal["tpe", "nsga2", "nsga3", "random", "cmaes", "qmc", "gp"] = "tpe"
+    seed: int | None = 0
+    options: dict[str, Any] = Field(default_factory=dict)
+
+
+class StudySpec(_Strict):
+    """A design study file (module docstring)."""
+
+    engine: str
+    name: str | None = None
+    description: str = ""
+    design: DesignSpaceSpec
+    objectives: list[ObjectiveSpec] = Field(min_length=1)
+    constraints: list[ConstraintSpec] = Field(default_factory=list)
+    sampler: SamplerSpec = Field(default_factory=SamplerSpec)
+    n_trials: int = Field(ge=1, le=100000)
+    timeout: float | str | None = None
+    trial_timeout: float | str | None = None
+    baseline: bool = True
+
+
+def _seconds(value: float | str | None, where: str, errors: list[str]) -> float | None:
+    if value is None:
+        return None
+    try:
+        out = to_si(value, "time")
+    except UnitError as exc:
+        errors.append(f"{where}: {exc} (got {value!r})")
+        return None
+    if not (math.isfinite(out) and out > 0):
+        errors.append(f"{where}: must be a positive duration (got {value!r})")
+        return None
+    return out
+
+
+@dataclass
+class StudyDefinition:
+    """A validated study file bound to its engine: spec, engine path, design space, SI limits."""
+
+    spec: StudySpec
+    path: Path
+    engine_path: Path
+    name: str
+    timeout_s: float | None
+    trial_timeout_s: float | None
+    constraint_bounds: list[tuple[str, float | None, float | None]]
+
+    @property
+    def directions(self) -> list[str]:
+        return [o.direction for o in self.spec.objectives]
+
+    @property
+    def objective_names(self) -> list[str]:
+        return [o.metric for o in self.spec.objectives]
+
+
+def load_study(path: str | Path) -> StudyDefinition:
+    """Read and validate a study file; every problem is a :class:`StudyFileError` naming the field."""
+    path = Path(path)
+    raw = read_yaml_mapping(path, what="study file", error=StudyFileError)
+    try:
+        spec = StudySpec.model_validate(raw)
+    except ValidationError as exc:
+        raise StudyFileError(format_pydantic_errors(raw, exc, f"invalid study file {path}")) from None
+    errors: list[str] = []
+    engine_path = (path.parent / spec.engine).resolve()
+    if not engine_path.is_file():
+        errors.append(f"engine: no such engine file {str(engine_path)!r} (the path is relative to the study file) "
+                      f"(got {spec.engine!r})")
+    timeout = _seconds(spec.timeout, "timeout", errors)
+    trial_timeout = _seconds(spec.trial_timeout, "trial_timeout", errors)
+    bounds = []
+    for i, c in enumerate(spec.constraints):
+        if c.min is None and c.max is None:
+            errors.append(f"constraints[{i}] ({c.metric}): give min, max or both")
+            continue
+        try:
+            lo, hi = c.bounds()
+        except UnitError as exc:
+            errors.append(f"constraints[{i}] ({c.metric}): {exc}")
+            continue
+        if lo is not None and hi is not None and lo > hi:
+            errors.append(f"constraints[{i}] ({c.metric}): min {c.min!r} is above max {c.max!r}")
+        bounds.append((c.metric, lo, hi))
+    metrics = [o.metric for o in spec.objectives]
+    if len(set(metrics)) != len(metrics):
+        errors.append(f"objectives: a metric appears twice ({metrics})")
+    if spec.sampler.name == "cmaes" and len(metrics) > 1:
+        errors.append(f"sampler.name: 'cmaes' optimises one objective (the study has {len(metrics)}: {metrics}); "
+                      "use tpe, nsga2 or nsga3")
+    need = {"cmaes": "cmaes", "gp": "torch"}.get(spec.sampler.name)
+    if need:
+        import importlib.util
+
+        if importlib.util.find_spec(need) is None:
+            errors.append(f"sampler.name: {spec.sampler.name!r} needs the Python package {need!r} "
+                          f"(pip install {need}), which is not installed")
+    if errors:
+        raise StudyFileError(f"invalid study file {path}:\n" + "\n".join(f"  - {e}" for e in errors))
+    return StudyDefinition(spec, path, engine_path, spec.name or path.stem, timeout, trial_timeout, bounds)
+
+
+def build_space(defn: StudyDefinition):
+    """The engine and the design space of a study (errors: :class:`StudyFileError`)."""
+    from ..config import ModelError, load_model
+    from ..model import build_engine
+
+    try:
+        engine = build_engine(load_model(defn.engine_path))
+    except ModelError as exc:
+        raise StudyFileError(f"{defn.path}: engine: {exc}") from None
+    try:
+        space = DesignSpace.from_spec(engine, defn.spec.design)
+    except DesignError as exc:
+        raise StudyFileError(f"{defn.path}: design: {exc}") from None
+    return engine, space
+
+
+def make_sampler(defn: StudyDefinition):
+    import optuna
+
+    s = defn.spec.sampler
+    opts = dict(s.options)
+    # optuna >= 5: constraints set on the trial (Trial.set_constraint); before: a constraints function
+    cons = None if _HAS_SET_CONSTRAINT else constraints_func
+    kinds = {
+        "tpe": lambda: optuna.samplers.TPESampler(seed=s.seed, constraints_func=cons, **opts),
+        "nsga2": lambda: optuna.samplers.NSGAIISampler(seed=s.seed, constraints_func=cons, **opts),
+        "nsga3": lambda: optuna.samplers.NSGAIIISampler(seed=s.seed, constraints_func=cons, **opts),
+        "random": lambda: optuna.samplers.RandomSampler(seed=s.seed, **opts),
+        "cmaes": lambda: optuna.samplers.CmaEsSampler(seed=s.seed, **opts),
+        "qmc": lambda: optuna.samplers.QMCSampler(seed=s.seed, **opts),
+        "gp": lambda: optuna.samplers.GPSampler(seed=s.seed, constraints_func=cons, **opts),
+    }
+    try:
+        return kinds[s.name]()
+    except TypeError as exc:
+        raise StudyFileError(f"invalid study file {defn.path}:\n  - sampler.options: {exc} "
+                             f"(got {opts!r})") from None
+
+
+def _has_set_constraint() -> bool:
+    import optuna
+
+    return hasattr(optuna.trial.Trial, "set_constraint")
+
+
+_HAS_SET_CONSTRAINT = _has_set_constraint()
+
+
+def constraints_func(trial) -> list[float]:
+    return list(trial.user_attrs.get("constraints", [1.0]))
+
+
+# --------------------------------------------------------------------------------------------------
+# metrics of a trial
+# --------------------------------------------------------------------------------------------------
+def metric_value(metrics, metric: str, space: DesignSpace | None = None, p=None) -> float | None:
+    """The value of ``metric`` (see :data:`METRICS`) for a :class:`CycleMetrics` (``p``: the design's parameter
+    vector, for the derived metrics)."""
+    if metric in SCALAR_METRICS:
+        value = getattr(metrics, metric)
+    elif metric in DERIVED_METRICS:
+        if space is None or p is None:
+            return None
+        value = derived_metric(space.engine, p, metric, metrics)
+    else:
+        head, _, entry = metric.partition(".")
+        value = getattr(metrics, head, {}).get(entry)
+    return None if value is None or not math.isfinite(float(value)) else float(value)
+
+
+def derived_metric(engine, p, metric: str, metrics=None) -> float | None:
+    total = 0.0
+    for column in engine.config.columns:
+        base = f"columns.{column.name}"
+        if metric == "water_volume_m3":
+            for b in column.branches:
+                d = engine.param_value(f"{base}.branches.{b.name}.diameter", p)
+                total += math.pi * d * d / 4 * engine.param_value(f"{base}.branches.{b.name}.rest_level", p)
+            for s in column.segments:
+                d = engine.param_value(f"{base}.segments.{s.name}.diameter", p)
+                total += math.pi * d * d / 4 * engine.param_value(f"{base}.segments.{s.name}.length", p)
+        elif metric == "swept_volume_m3":
+            stroke = (metrics.stroke_m or {}).get(column.name) if metrics is not None else None
+            if stroke is None:
+                return None
+            d = engine.param_value(f"{base}.branches.{column.branches[0].name}.diameter", p)
+            total += math.pi * d * d / 4 * stroke
+    return total
+
+
+class _TrialTimeout(BaseException):
+    """Raised by SIGALRM inside an evaluation over the per-trial time limit (a BaseException: the evaluator
+    catches Exception)."""
+
+
+def _alarm(signum, frame):  # pragma: no cover - signal handler
+    raise _TrialTimeout()
+
+
+@dataclass
+class TrialOutcome:
+    """What a trial gives Optuna: state ('complete' or 'pruned'), objective values, constraint values, attrs."""
+
+    state: str
+    values: list[float] | None
+    constraints: list[float]
+    attrs: dict[str, Any]
+
+
+def _clean(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {str(k): _clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_clean(v) for v in value]
+    if hasattr(value, "item") and not isinstance(value, (str, bytes)):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+class Study:
+    """Runs a study file: storage, samplers, worker processes, resume, the report (module docstring).
+
+    ``Study(path, out=None, storage=None)``; :meth:`run` (``jobs`` worker processes), :meth:`evaluate_trial`
+    (one design through this process's evaluator), :meth:`report` (write trials.csv, pareto.csv, ...).
+    """
+
+    def __init__(self, path: str | Path, out: str | Path | None = None, storage: str | None = None):
+        self.defn = load_study(path)
+        self.path = Path(path)
+        self.out = Path(out) if out is not None else Path("results") / self.defn.name
+        self.storage_url = storage
+        self._evaluator = None
+        self._space = None
+        self._storage = None
+
+    # ---- storage and study ---------------------------------------------------------------------------
+    @property
+    def journal_path(self) -> Path:
+        return self.out / JOURNAL
+
+    def storage(self):
+        if self._storage is None:
+            self._storage = open_storage(self.storage_url, self.out)
+        return self._storage
+
+    def optuna_study(self):
+        import optuna
+
+        optuna.logging.set_verbosity(optuna.logging.WARNING)
+        directions = self.defn.directions
+        return optuna.create_study(study_name=self.defn.name, storage=self.storage(), directions=directions,
+                                   sampler=make_sampler(self.defn), load_if_exists=True)
+
+    @property
+    def space(self) -> DesignSpace:
+        if self._space is None:
+            _, self._space = build_space(self.defn)
+        return self._space
+
+    def distributions(self):
+        from optuna.distributions import FloatDistribution
+
+        return {v.name: FloatDistribution(v.lower, v.upper, log=v.log) for v in self.space.variables}
+
+    @property
+    def constraint_names(self) -> list[str]:
+        names = []
+        for metric, lo, hi in self.defn.constraint_bounds:
+            names += ([f"{metric} >= {lo:g}"] if lo is not None else []) + ([f"{metric} <= {hi:g}"] if hi is not None else [])
+        return names + ["stable cycle"]
+
+    # ---- one trial -----------------------------------------------------------------------------------
+    @property
+    def evaluator(self):
+        if self._evaluator is None:
+            from .evaluator import CycleEvaluator
+
+            self._evaluator = CycleEvaluator(self.space.engine, self.space)
+        return self._evaluator
+
+    def evaluate_trial(self, design: dict[str, float]) -> TrialOutcome:
+        """Evaluate one design (within the per-trial time limit) and turn the metrics into a trial outcome."""
+        limit = self.defn.trial_timeout_s
+        t0 = time.perf_counter()
+        metrics = None
+        old = None
+        if limit is not None and hasattr(signal, "setitimer"):
+            old = signal.signal(signal.SIGALRM, _alarm)
+            signal.setitimer(signal.ITIMER_REAL, limit)
+        try:
+            metrics = self.evaluator.evaluate(design)
+        except _TrialTimeout:
+            self._evaluator = None  # its state may be half-updated: a fresh one for the next trial
+        finally:
+            if old is not None:
+                signal.setitimer(signal.ITIMER_REAL, 0)
+                signal.signal(signal.SIGALRM, old)
+        wall = time.perf_counter() - t0
+        if metrics is None:
+            attrs = {"verdict": "trial_timeout", "message": f"the evaluation took longer than the per-trial time "
+                     f"limit trial_timeout = {limit:g} s", "metrics": {}, "method": "", "iterations": None,
+                     "wall_time_s": wall}
+            return TrialOutcome("pruned", None, [1.0], attrs)
+        return self.outcome(metrics, wall)
+
+    def outcome(self, metrics, wall: float | None = None) -> TrialOutcome:
+        row = _clean(metrics.to_row())
+        for name in self.defn.spec.design.variables:
+            row.pop(name, None)
+        check = self.space.check(metrics.design) if metrics.design else None
+        p = check.p if check is not None and check.valid else None
+        for m in DERIVED_METRICS:
+            row[m] = metric_value(metrics, m, self.space, p) if metrics.has_cycle else (
+                derived_metric(self.space.engine, p, m) if m == "water_volume_m3" and p is not None else None)
+        row["min_clearance_m"] = metrics.min_clearance_m
+        attrs = {"verdict": metrics.verdict, "message": metrics.message, "metrics": row, "method": metrics.method,
+                 "iterations": metrics.iterations, "wall_time_s": wall if wall is not None else metrics.wall_time_s}
+        if not metrics.has_cycle:
+            return TrialOutcome("pruned", None, [1.0], attrs)
+        values = [metric_value(metrics, m, self.space, p) for m in self.defn.objective_names]
+        if any(v is None for v in values):
+            attrs["message"] += "; an objective has no value"
+            return TrialOutcome("pruned", None, [1.0], attrs)
+        constraints = []
+        for metric, lo, hi in self.defn.constraint_bounds:
+            v = metric_value(metrics, metric, self.space, p)
+            if v is None:
+                constraints.append(1.0)
+                continue
+            if lo is not None:
+                constraints.append(lo - v)
+            if hi is not None:
+                constraints.append(v - hi)
+        rho = metrics.spectral_radius
+        constraints.append(0.0 if metrics.verdict == "stable_cycle" else max(1e-9, (rho or 2.0) - 1.0))
+        attrs["feasible"] = all(c <= 0 for c in constraints)
+        return TrialOutcome("complete", [float(v) for v in values], [float(c) for c in constraints], attrs)
+
+    # ---- running ---------------------------------------------------------------------------------------
+    def prepare(self) -> dict[str, Any]:
+        """Create or load the study; mark trials left RUNNING by a killed run FAIL and enqueue them again;
+        enqueue the baseline of a new study.  Returns counts."""
+        from optuna.trial import TrialState
+
+        self.out.mkdir(parents=True, exist_ok=True)
+        study = self.optuna_study()
+        storage = study._storage
+        retried = []
+        for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+            storage.set_trial_state_values(t._trial_id, TrialState.FAIL)
+            storage.set_trial_user_attr(t._trial_id, "failed_reason", "its worker process died (killed run); "
+                                        "the design is enqueued again")
+            study.enqueue_trial(dict(t.params), user_attrs={"retry_of": t.number, **(
+                {"baseline": True} if t.user_attrs.get("baseline") else {})}, skip_if_exists=False)
+            retried.append(t.number)
+        if not study.user_attrs.get("created"):
+            study.set_user_attr("created", time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
+            study.set_user_attr("study_file", str(self.path.resolve()))
+            study.set_user_attr("objectives", [o.model_dump() for o in self.defn.spec.objectives])
+            study.set_user_attr("n_trials", self.defn.spec.n_trials)
+            study.set_user_attr("variables", {v.name: list(v.paths) for v in self.space.variables})
+            study.set_user_attr("fixed", dict(self.space.fixed))
+            study.set_user_attr("engine", str(self.defn.engine_path))
+            if self.defn.spec.baseline:
+                study.enqueue_trial(self.space.baseline, user_attrs={"baseline": True})
+        done = len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE, TrialState.PRUNED)))
+        return {"retried": retried, "done": done}
+
+    def work(self, deadline: float | None = None, progress=None, max_new: int | None = None) -> int:
+        """The worker loop of one process: take a trial while fewer than ``n_trials`` are finished or running,
+        evaluate it, tell the storage.  Returns the number of trials this worker ran."""
+        from optuna.trial import TrialState
+
+        study = self.optuna_study()
+        dists = self.distributions()
+        total = self.defn.spec.n_trials
+        lock_path = self.out / ".ask.lock"
+        ran = 0
+        while True:
+            if deadline is not None and time.time() >= deadline:
+                break
+            if max_new is not None and ran >= max_new:
+                break
+            with _file_lock(lock_path):
+                counted = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE, TrialState.PRUNED,
+                                                                   TrialState.RUNNING))
+                if len(counted) >= total:
+                    break
+                trial = study.ask(dists)
+                trial.set_user_attr("pid", os.getpid())
+            design = {name: float(trial.params[name]) for name in dists}
+            out = self.evaluate_trial(design)
+            for key, value in out.attrs.items():
+                trial.set_user_attr(key, _clean(value))
+            trial.set_user_attr("constraints", out.constraints)
+            if out.state == "complete" and _HAS_SET_CONSTRAINT:
+                for key, value in zip(self.constraint_names, out.constraints, strict=True):
+                    trial.set_constraint(key, value)
+            if out.state == "complete":
+                study.tell(trial, out.values)
+            else:
+                study.tell(trial, state=TrialState.PRUNED)
+            ran += 1
+            if progress is not None:
+                progress(trial.number, out)
+        return ran
+
+    def run(self, jobs: int = 1, echo=print, progress: bool = True) -> dict[str, Any]:
+        """Prepare, run ``jobs`` worker processes (in this process for 1), write the report."""
+        with _file_lock(self.out / ".run.lock", blocking=False, what=f"the study folder {str(self.out)!r}"):
+            info = self.prepare()
+            if info["retried"]:
+                echo(f"resumed: trial(s) {info['retried']} of a killed run marked FAIL and enqueued again")
+            if info["done"]:
+                echo(f"resumed: {info['done']} of {self.defn.spec.n_trials} trials already finished")
+            deadline = time.time() + self.defn.timeout_s if self.defn.timeout_s else None
+            t0 = time.time()
+            if jobs <= 1:
+                self.work(deadline, progress=self._progress(echo) if progress else None)
+            else:
+                ctx = multiprocessing.get_context("spawn")
+                procs = [ctx.Process(target=_worker_main, args=(str(self.path), str(self.out), self.storage_url,
+                                                                 deadline, progress), daemon=False)
+                         for _ in range(jobs)]
+                for proc in procs:
+                    proc.start()
+                for proc in procs:
+                    proc.join()
+                bad = [proc.exitcode for proc in procs if proc.exitcode]
+                if bad:
+                    echo(f"warning: {len(bad)} worker process(es) ended with exit codes {bad}; rerun to continue")
+            summary = self.report(echo=echo)
+            summary["run_wall_time_s"] = time.time() - t0
+            return summary
+
+    def _progress(self, echo):
+        best: dict[str, float] = {}
+        names = self.defn.objective_names
+        directions = self.defn.directions
+
+        def show(number: int, out: TrialOutcome) -> None:
+            if out.state == "complete" and out.attrs.get("feasible"):
+                for n, d, v in zip(names, directions, out.values, strict=True):
+                    if n not in best or (v > best[n] if d == "maximize" else v < best[n]):
+                        best[n] = v
+            text = ", ".join(f"{n} {v:.4g}" for n, v in zip(names, out.values or [], strict=False))
+            bests = ", ".join(f"{n} {v:.4g}" for n, v in best.items())
+            echo(f"[{os.getpid()}] trial {number}: {out.attrs['verdict']}{'; ' + text if text else ''}"
+                 f"  (best feasible so far: {bests or '-'})")
+        return show
+
+    # ---- report ------------------------------------------------------------------------------------
+    def report(self, echo=print) -> dict[str, Any]:
+        from .study_report import write_report
+
+        return write_report(self.storage(), self.out, name=self.defn.name, echo=echo)
+
+
+def _worker_main(path: str, out: str, storage: str | None, deadline: float | None, progress: bool) -> None:
+    """A worker process: dies with its parent (Linux PR_SET_PDEATHSIG), one evaluator for all its trials."""
+    with contextlib.suppress(Exception):
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    study = Study(path, out, storage)
+    study.work(deadline, progress=study._progress(lambda s: print(s, flush=True)) if progress else None)
+
+
+def open_storage(url: str | None, out: Path):
+    """The Optuna storage: the journal file in ``out`` by default, else an Optuna storage URL (RDB URLs with
+    heartbeats); an unreachable or unknown URL is a :class:`StudyFileError` naming it."""
+    import optuna
+    from optuna.storages.journal import JournalFileBackend, JournalStorage
+
+    if url is None or url.startswith("journal:") or url.endswith(".log"):
+        file = out / JOURNAL if url is None else Path(url.removeprefix("journal:"))
+        file.parent.mkdir(parents=True, exist_ok=True)
+        return JournalStorage(JournalFileBackend(str(file)))
+    try:
+        return optuna.storages.RDBStorage(url, heartbeat_interval=30, grace_period=120)
+    except Exception as exc:  # noqa: BLE001 - every failure to open a storage is the URL's problem
+        raise StudyFileError(f"--storage: cannot open the storage {url!r}: {type(exc).__name__}: "
+                             f"{str(exc).splitlines()[0] if str(exc) else ''}") from None
+
+
+@contextlib.contextmanager
+def _file_lock(path: Path, blocking: bool = True, what: str = ""):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "a+") as fh:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | (0 if blocking else fcntl.LOCK_NB))
+        except BlockingIOError:
+            raise StudyFileError(f"--out: {what} is in use by another 'flpee study run' (lock {str(path)!r})") from None
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def load_trials(storage, name: str | None = None):
+    """The trials of a study in a storage (the only study when ``name`` is None)."""
+    import optuna
+
+    summaries = optuna.study.get_all_study_summaries(storage)
+    if not summaries:
+        raise StudyFileError("no study in the storage")
+    if name is None:
+        name = summaries[0].study_name
+    return optuna.load_study(study_name=name, storage=storage)
+
+
+__all__ = ["METRICS", "SAMPLERS", "ConstraintSpec", "ObjectiveSpec", "SamplerSpec", "Study", "StudyDefinition",
+           "StudyFileError", "StudySpec", "TrialOutcome", "build_space", "load_study", "metric_value",
+           "open_storage"]
