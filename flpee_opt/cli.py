@@ -758,6 +758,10 @@ from .dashboard.cli import register as _register_dashboard
 
 _register_dashboard(app)  # flpee dashboard [RECORDS_DIR] [--port P] [--engine MODEL] [--replay RECORD]
 
+from .design.study import register as _register_study
+
+_register_study(app)  # flpee study run STUDY.yaml [--out DIR] [--jobs N] [--storage URL]; flpee study report DIR
+
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(app())

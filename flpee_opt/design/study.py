@@ -53,8 +53,9 @@ import signal
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
+import typer
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from ..config import format_pydantic_errors, read_yaml_mapping
@@ -659,3 +660,108 @@ def load_trials(storage, name: str | None = None):
 __all__ = ["METRICS", "SAMPLERS", "ConstraintSpec", "ObjectiveSpec", "SamplerSpec", "Study", "StudyDefinition",
            "StudyFileError", "StudySpec", "TrialOutcome", "build_space", "load_study", "metric_value",
            "open_storage"]
+
+
+# --------------------------------------------------------------------------------------------------
+# the command line: flpee study run | report (registered by flpee_opt/cli.py)
+# --------------------------------------------------------------------------------------------------
+_STORAGE_SCHEMES = ("postgresql", "postgresql+psycopg2", "postgresql+psycopg", "mysql", "mysql+pymysql", "sqlite",
+                    "journal")
+
+
+def _storage_problem(url: str) -> str | None:
+    if url.endswith(".log") and "://" not in url:
+        return None
+    scheme = url.split("://", 1)[0] if "://" in url else url.split(":", 1)[0] if url.startswith("journal:") else ""
+    if scheme not in _STORAGE_SCHEMES:
+        return (f"unknown storage (allowed: a journal file PATH.log or journal:PATH, or an Optuna RDB URL "
+                f"{', '.join(s + '://...' for s in _STORAGE_SCHEMES if s != 'journal')})")
+    return None
+
+
+def study_run_command(study_file: Path, out: Path | None, jobs: int, storage: str | None, quiet: bool, echo) -> int:
+    from ..cli_errors import Options
+
+    opts = Options("flpee study run")
+    opts.input_file("STUDY", study_file, "a design study file (YAML)")
+    opts.output_dir("--out", out)
+    opts.integer("--jobs", jobs, ge=1, le=256)
+    if storage is not None:
+        problem = _storage_problem(storage)
+        if problem:
+            opts.problem("--storage", problem, storage)
+    opts.done()
+    study = Study(study_file, out, storage)
+    summary = study.run(jobs=jobs, echo=echo, progress=not quiet)
+    echo(f"{summary['run_wall_time_s']:.1f} s; Pareto trials {summary['pareto_trials']}; beating the baseline on "
+         f"every objective: {summary['pareto_beating_baseline_on_all']}")
+    if summary["finished"] < summary["n_trials"]:
+        echo(f"note: {summary['finished']} of {summary['n_trials']} trials finished (timeout?); rerun the same "
+             "command to continue")
+    return 0
+
+
+def study_report_command(folder: Path, storage: str | None, echo) -> int:
+    from ..cli_errors import Options
+
+    opts = Options("flpee study report")
+    if storage is None:
+        if not folder.is_dir():
+            opts.problem("DIR", "no such folder, expected the result folder of 'flpee study run'", folder)
+        elif not (folder / JOURNAL).is_file():
+            opts.problem("DIR", f"holds no study journal ({JOURNAL}); give the folder of 'flpee study run' or "
+                         "--storage URL", folder)
+    else:
+        opts.output_dir("DIR", folder)
+        problem = _storage_problem(storage)
+        if problem:
+            opts.problem("--storage", problem, storage)
+    opts.done()
+    write_report(open_storage(storage, folder), folder, echo=echo)
+    return 0
+
+
+def write_report(storage, out, name=None, echo=print):
+    from .study_report import write_report as _write
+
+    return _write(storage, out, name=name, echo=echo)
+
+
+def register(app) -> None:
+    """``flpee study run`` and ``flpee study report`` (a typer sub-app)."""
+    sub = typer.Typer(no_args_is_help=True, help="Design studies from YAML with Optuna: Pareto fronts, resumable, "
+                      "parallel.")
+
+    def _fail(exc: Exception) -> None:
+        from ..cli import echo_error
+
+        echo_error("error", str(exc))
+        raise typer.Exit(2) from None
+
+    @sub.command("run")
+    def run(study: Path,
+            out: Annotated[Path | None, typer.Option(help="Study folder (journal, report; default "
+                                                        "results/<study name>)")] = None,
+            jobs: Annotated[int, typer.Option(help="Worker processes")] = 1,
+            storage: Annotated[str | None, typer.Option(help="Optuna storage URL (default: the journal file "
+                                                             "OUT/journal.log)")] = None,
+            quiet: Annotated[bool, typer.Option("--quiet", "-q")] = False) -> None:
+        """Run (or continue) a design study: every trial through the cycle evaluator; the report at the end."""
+        try:
+            code = study_run_command(study, out, jobs, storage, quiet, typer.echo)
+        except DesignError as exc:
+            _fail(exc)
+        raise typer.Exit(code)
+
+    @sub.command("report")
+    def report(folder: Annotated[Path, typer.Argument(metavar="DIR", help="The study folder")],
+               storage: Annotated[str | None, typer.Option(help="Optuna storage URL (default DIR/journal.log)")]
+               = None) -> None:
+        """Write the report of a study (trials.csv, pareto.csv, pareto.png, design_<n>.yaml) into DIR."""
+        try:
+            code = study_report_command(folder, storage, typer.echo)
+        except DesignError as exc:
+            _fail(exc)
+        raise typer.Exit(code)
+
+    app.add_typer(sub, name="study")
