@@ -483,6 +483,54 @@ def test_dashboard_bad_paths(tmp_path):
 
 
 # --------------------------------------------------------------------------------------------------
+# study (flpee_opt.design.study): options and study files, every case before any trial runs
+# --------------------------------------------------------------------------------------------------
+def _study_file(tmp_path, **changes):
+    data = {"engine": str(U_ENGINE), "design": {"variables": {"diameter": {
+        "paths": ["columns.main.branches.cold.diameter"], "lower": "30 mm", "upper": "50 mm"}}},
+        "objectives": [{"metric": "net_power_w", "direction": "maximize"}], "n_trials": 2, **changes}
+    path = tmp_path / "study.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+@pytest.mark.parametrize("args, fragments", [
+    (["--jobs", "0"], ["--jobs", "must be between 1 and 256", "(got 0)"]),
+    (["--jobs", "two"], ["--jobs", "'two'"]),
+    (["--storage", "redis://host/0"], ["--storage", "unknown storage", "postgresql://", "(got 'redis://host/0')"]),
+])
+def test_study_run_bad_options(tmp_path, args, fragments):
+    text = flpee("study", "run", _study_file(tmp_path), "--out", tmp_path / "out", *args)
+    names(text, *fragments)
+    assert not (tmp_path / "out").exists()
+
+
+def test_study_run_bad_paths(tmp_path):
+    (tmp_path / "notes.txt").write_text("x\n")
+    text = flpee("study", "run", tmp_path / "none.yaml", "--out", tmp_path / "notes.txt")
+    names(text, "STUDY", "no such file", "--out", "is an existing file, expected a folder")
+    assert len(error_lines(text)) == 3
+
+
+@pytest.mark.parametrize("changes, fragments", [
+    ({"objectives": [{"metric": "power", "direction": "maximize"}]}, ["objectives.[0].metric", "unknown metric 'power'"]),
+    ({"n_trials": -3}, ["n_trials", "(got -3)"]),
+    ({"engine": "missing.yaml"}, ["engine", "no such engine file"]),
+    ({"design": {"variables": {"d": {"paths": ["columns.main.nope"], "lower": 1, "upper": 2}}}},
+     ["variables.d.paths", "unknown parameter 'columns.main.nope'"]),
+])
+def test_study_run_bad_study_file(tmp_path, changes, fragments):
+    text = flpee("study", "run", _study_file(tmp_path, **changes), "--out", tmp_path / "out")
+    names(text, *fragments)
+
+
+def test_study_report_bad_folder(tmp_path):
+    names(flpee("study", "report", tmp_path / "nowhere"), "DIR", "no such folder")
+    names(flpee("study", "report", tmp_path), "DIR", "holds no study journal")
+    names(flpee("study", "report", tmp_path, "--storage", "ftp://x"), "--storage", "unknown storage")
+
+
+# --------------------------------------------------------------------------------------------------
 # failures that are not bad input: exit code 1 with a status and a hint; unexpected errors without traceback
 # --------------------------------------------------------------------------------------------------
 def test_run_that_does_not_become_periodic_is_exit_1_with_status_and_hint(tmp_path):
@@ -567,7 +615,7 @@ def test_error_values_are_shown_like_engine_errors():
 # --------------------------------------------------------------------------------------------------
 # every command has a case here
 # --------------------------------------------------------------------------------------------------
-COVERED = {"check", "simulate", "pss", "calibrate", "verify", "dashboard", "validate"}
+COVERED = {"check", "simulate", "pss", "calibrate", "verify", "dashboard", "validate", "study"}
 
 
 def test_every_command_is_covered_by_the_battery():

@@ -216,15 +216,15 @@ def load_study(path: str | Path) -> StudyDefinition:
     bounds = []
     for i, c in enumerate(spec.constraints):
         if c.min is None and c.max is None:
-            errors.append(f"constraints[{i}] ({c.metric}): give min, max or both")
+            errors.append(f"constraints.[{i}] ({c.metric}): give min, max or both")
             continue
         try:
             lo, hi = c.bounds()
         except UnitError as exc:
-            errors.append(f"constraints[{i}] ({c.metric}): {exc}")
+            errors.append(f"constraints.[{i}] ({c.metric}): {exc}")
             continue
         if lo is not None and hi is not None and lo > hi:
-            errors.append(f"constraints[{i}] ({c.metric}): min {c.min!r} is above max {c.max!r}")
+            errors.append(f"constraints.[{i}] ({c.metric}): min {c.min!r} is above max {c.max!r}")
         bounds.append((c.metric, lo, hi))
     metrics = [o.metric for o in spec.objectives]
     if len(set(metrics)) != len(metrics):
@@ -260,21 +260,28 @@ def build_space(defn: StudyDefinition):
     return engine, space
 
 
-def make_sampler(defn: StudyDefinition):
+def make_sampler(defn: StudyDefinition, stream: int = 0):
+    """The study's sampler.  ``stream`` (a worker's index and the number of trials in the storage when it
+    starts) gives every worker process and every resumed run its own random stream derived from the seed:
+    with one seed for all, two workers, or a run and its resumption, would draw the same designs.  QMC keeps
+    the seed (its scrambling must be the same everywhere; the sequence index comes from the storage)."""
     import optuna
 
     s = defn.spec.sampler
     opts = dict(s.options)
+    seed = s.seed
+    if seed is not None and stream and s.name != "qmc":
+        seed = (seed * 1_000_003 + stream * 7_919) % (2**32)
     # optuna >= 5: constraints set on the trial (Trial.set_constraint); before: a constraints function
     cons = None if _HAS_SET_CONSTRAINT else constraints_func
     kinds = {
-        "tpe": lambda: optuna.samplers.TPESampler(seed=s.seed, constraints_func=cons, **opts),
-        "nsga2": lambda: optuna.samplers.NSGAIISampler(seed=s.seed, constraints_func=cons, **opts),
-        "nsga3": lambda: optuna.samplers.NSGAIIISampler(seed=s.seed, constraints_func=cons, **opts),
-        "random": lambda: optuna.samplers.RandomSampler(seed=s.seed, **opts),
-        "cmaes": lambda: optuna.samplers.CmaEsSampler(seed=s.seed, **opts),
+        "tpe": lambda: optuna.samplers.TPESampler(seed=seed, constraints_func=cons, **opts),
+        "nsga2": lambda: optuna.samplers.NSGAIISampler(seed=seed, constraints_func=cons, **opts),
+        "nsga3": lambda: optuna.samplers.NSGAIIISampler(seed=seed, constraints_func=cons, **opts),
+        "random": lambda: optuna.samplers.RandomSampler(seed=seed, **opts),
+        "cmaes": lambda: optuna.samplers.CmaEsSampler(seed=seed, **opts),
         "qmc": lambda: optuna.samplers.QMCSampler(seed=s.seed, **opts),
-        "gp": lambda: optuna.samplers.GPSampler(seed=s.seed, constraints_func=cons, **opts),
+        "gp": lambda: optuna.samplers.GPSampler(seed=seed, constraints_func=cons, **opts),
     }
     try:
         return kinds[s.name]()
@@ -339,7 +346,13 @@ class _TrialTimeout(BaseException):
     catches Exception)."""
 
 
+_TIMED_OUT = {"fired": False}
+
+
 def _alarm(signum, frame):  # pragma: no cover - signal handler
+    # CasADi turns an exception raised while it runs into a solver failure ("rhs failed: KeyboardInterrupt") and
+    # goes on: the timer repeats every 50 ms until the exception reaches Python code, and the flag decides
+    _TIMED_OUT["fired"] = True
     raise _TrialTimeout()
 
 
@@ -391,13 +404,13 @@ class Study:
             self._storage = open_storage(self.storage_url, self.out)
         return self._storage
 
-    def optuna_study(self):
+    def optuna_study(self, stream: int = 0):
         import optuna
 
         optuna.logging.set_verbosity(optuna.logging.WARNING)
         directions = self.defn.directions
         return optuna.create_study(study_name=self.defn.name, storage=self.storage(), directions=directions,
-                                   sampler=make_sampler(self.defn), load_if_exists=True)
+                                   sampler=make_sampler(self.defn, stream), load_if_exists=True)
 
     @property
     def space(self) -> DesignSpace:
@@ -432,17 +445,22 @@ class Study:
         t0 = time.perf_counter()
         metrics = None
         old = None
+        evaluator = self.evaluator  # built outside the time limit (CasADi functions, once per process)
+        _TIMED_OUT["fired"] = False
         if limit is not None and hasattr(signal, "setitimer"):
             old = signal.signal(signal.SIGALRM, _alarm)
-            signal.setitimer(signal.ITIMER_REAL, limit)
+            signal.setitimer(signal.ITIMER_REAL, limit, 0.05)
         try:
-            metrics = self.evaluator.evaluate(design)
+            metrics = evaluator.evaluate(design)
         except _TrialTimeout:
-            self._evaluator = None  # its state may be half-updated: a fresh one for the next trial
+            pass
         finally:
             if old is not None:
                 signal.setitimer(signal.ITIMER_REAL, 0)
                 signal.signal(signal.SIGALRM, old)
+        if _TIMED_OUT["fired"]:
+            metrics = None
+            self._evaluator = None  # its state may be half-updated: a fresh one for the next trial
         wall = time.perf_counter() - t0
         if metrics is None:
             attrs = {"verdict": "trial_timeout", "message": f"the evaluation took longer than the per-trial time "
@@ -495,9 +513,9 @@ class Study:
         storage = study._storage
         retried = []
         for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
-            storage.set_trial_state_values(t._trial_id, TrialState.FAIL)
             storage.set_trial_user_attr(t._trial_id, "failed_reason", "its worker process died (killed run); "
                                         "the design is enqueued again")
+            storage.set_trial_state_values(t._trial_id, TrialState.FAIL)
             study.enqueue_trial(dict(t.params), user_attrs={"retry_of": t.number, **(
                 {"baseline": True} if t.user_attrs.get("baseline") else {})}, skip_if_exists=False)
             retried.append(t.number)
@@ -514,12 +532,14 @@ class Study:
         done = len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE, TrialState.PRUNED)))
         return {"retried": retried, "done": done}
 
-    def work(self, deadline: float | None = None, progress=None, max_new: int | None = None) -> int:
+    def work(self, deadline: float | None = None, progress=None, max_new: int | None = None, worker: int = 0) -> int:
         """The worker loop of one process: take a trial while fewer than ``n_trials`` are finished or running,
         evaluate it, tell the storage.  Returns the number of trials this worker ran."""
         from optuna.trial import TrialState
 
-        study = self.optuna_study()
+        with _file_lock(self.out / ".ask.lock"):
+            existing = len(self.optuna_study().get_trials(deepcopy=False))
+        study = self.optuna_study(stream=1 + worker + 1000 * existing)
         dists = self.distributions()
         total = self.defn.spec.n_trials
         lock_path = self.out / ".ask.lock"
@@ -568,8 +588,8 @@ class Study:
             else:
                 ctx = multiprocessing.get_context("spawn")
                 procs = [ctx.Process(target=_worker_main, args=(str(self.path), str(self.out), self.storage_url,
-                                                                 deadline, progress), daemon=False)
-                         for _ in range(jobs)]
+                                                                 deadline, progress, k), daemon=False)
+                         for k in range(jobs)]
                 for proc in procs:
                     proc.start()
                 for proc in procs:
@@ -604,14 +624,16 @@ class Study:
         return write_report(self.storage(), self.out, name=self.defn.name, echo=echo)
 
 
-def _worker_main(path: str, out: str, storage: str | None, deadline: float | None, progress: bool) -> None:
+def _worker_main(path: str, out: str, storage: str | None, deadline: float | None, progress: bool,
+                 worker: int = 0) -> None:
     """A worker process: dies with its parent (Linux PR_SET_PDEATHSIG), one evaluator for all its trials."""
     with contextlib.suppress(Exception):
         import ctypes
 
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
     study = Study(path, out, storage)
-    study.work(deadline, progress=study._progress(lambda s: print(s, flush=True)) if progress else None)
+    study.work(deadline, progress=study._progress(lambda s: print(s, flush=True)) if progress else None,
+               worker=worker)
 
 
 def open_storage(url: str | None, out: Path):

@@ -1,0 +1,284 @@
+"""Design studies (flpee_opt.design.study, ``flpee study``): the study file schema, trial figures against a second
+evaluation, the Pareto set against a brute-force filter, infeasible designs, SIGKILL resume with exact trial
+accounting, and the design overlays of the Pareto front reproduced by ``flpee pss --params`` / solve_cycle.
+
+A tiny study (2 design variables, 14 trials) is run once per module (a few seconds)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+import flpee_opt as fl
+from flpee_opt.design import CycleEvaluator, DesignSpace, load_design_spec
+from flpee_opt.design.study import Study, StudyFileError, load_study, open_storage
+
+ROOT = Path(__file__).resolve().parents[1]
+U_ENGINE = ROOT / "models" / "u_engine.yaml"
+CLEARANCE = 0.005
+
+TINY = {
+    "engine": str(U_ENGINE),
+    "name": "tiny",
+    "design": {"variables": {
+        "diameter": {"paths": ["columns.main.branches.cold.diameter", "columns.main.branches.hot.diameter",
+                               "columns.main.segments.bend.diameter"], "lower": "30 mm", "upper": "50 mm"},
+        "rest_level": {"paths": ["columns.main.branches.cold.rest_level", "columns.main.branches.hot.rest_level"],
+                       "lower": "200 mm", "upper": "440 mm"}}},
+    "objectives": [{"metric": "net_power_w", "direction": "maximize"},
+                   {"metric": "efficiency", "direction": "maximize"}],
+    "constraints": [{"metric": "min_clearance_m", "min": "5 mm"}],
+    "sampler": {"name": "tpe", "seed": 3, "options": {"n_startup_trials": 6}},
+    "n_trials": 14,
+    "trial_timeout": "120 s",
+}
+INVALID = {"diameter": 0.04, "rest_level": 0.44}  # the initial hot level (+40 mm) above the 450 mm cylinder head
+
+
+def write_study(folder: Path, **changes) -> Path:
+    data = {**TINY, **changes}
+    path = folder / "study.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def read_csv(path: Path) -> list[dict[str, str]]:
+    with path.open() as fh:
+        return list(csv.DictReader(fh))
+
+
+def num(text: str) -> float | None:
+    return None if text in ("", "None") else float(text)
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("tiny")
+    path = write_study(folder)
+    out = folder / "out"
+    study = Study(path, out)
+    study.prepare()  # the baseline is trial 0; the invalid design trial 1
+    study.optuna_study().enqueue_trial(INVALID, user_attrs={"test": "invalid"})
+    t0 = time.perf_counter()
+    summary = study.run(jobs=1, echo=lambda s: None, progress=False)
+    return {"path": path, "out": out, "summary": summary, "study": study, "wall": time.perf_counter() - t0}
+
+
+# --------------------------------------------------------------------------------------------------
+# the schema
+# --------------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("changes, fragments", [
+    ({"objectives": [{"metric": "net_power", "direction": "maximize"}]},
+     ["objectives.[0].metric", "unknown metric 'net_power'", "net_power_w"]),
+    ({"objectives": [{"metric": "efficiency", "direction": "up"}]}, ["objectives.[0].direction", "'up'"]),
+    ({"objectives": []}, ["objectives"]),
+    ({"n_trials": 0}, ["n_trials", "greater than or equal to 1"]),
+    ({"sampler": {"name": "annealing"}}, ["sampler.name", "'annealing'"]),
+    ({"sampler": {"name": "cmaes"}}, ["sampler.name", "cmaes"]),
+    ({"samplr": {"name": "tpe"}}, ["samplr", "unknown key"]),
+    ({"engine": "nowhere.yaml"}, ["engine", "no such engine file", "nowhere.yaml"]),
+    ({"timeout": "10 kg"}, ["timeout", "10 kg"]),
+    ({"trial_timeout": -1}, ["trial_timeout", "positive"]),
+    ({"constraints": [{"metric": "min_clearance_m"}]}, ["constraints.[0]", "give min, max or both"]),
+    ({"constraints": [{"metric": "min_clearance_m", "min": "5 kg"}]}, ["constraints.[0]", "5 kg"]),
+    ({"design": {"variables": {}}}, ["design.variables"]),
+    ({"design": {"variables": {"d": {"paths": ["x"], "lower": 1, "upper": 2, "lgo": True}}}},
+     ["design.variables.d.lgo", "unknown key"]),
+])
+def test_bad_study_files_name_the_field(tmp_path, changes, fragments):
+    path = write_study(tmp_path, **changes)
+    with pytest.raises(StudyFileError) as info:
+        load_study(path)
+    text = str(info.value)
+    assert text.startswith(f"invalid study file {path}")
+    for fragment in fragments:
+        assert fragment in text, f"{fragment!r} not in:\n{text}"
+
+
+def test_unknown_design_path_is_named(tmp_path):
+    design = {"variables": {"d": {"paths": ["columns.main.branches.cold.diametre"], "lower": "30 mm",
+                                  "upper": "50 mm"}}}
+    study = Study(write_study(tmp_path, design=design), tmp_path / "out")
+    with pytest.raises(StudyFileError) as info:
+        study.space  # noqa: B018 - binding the design space to the engine raises
+    assert "variables.d.paths" in str(info.value) and "diametre" in str(info.value)
+
+
+# --------------------------------------------------------------------------------------------------
+# a run: figures, Pareto set, infeasible designs
+# --------------------------------------------------------------------------------------------------
+def test_run_counts_and_timing(tiny_run):
+    s = tiny_run["summary"]
+    assert s["finished"] == 14 and s["states"].get("fail", 0) == 0
+    assert tiny_run["wall"] < 40
+    rows = read_csv(tiny_run["out"] / "trials.csv")
+    assert len(rows) == 14 and sorted(int(r["trial"]) for r in rows) == list(range(14))
+    assert rows[0]["baseline"] == "True"
+
+
+def test_trial_figures_equal_a_second_evaluation(tiny_run):
+    """Every trial's figures against fresh CycleEvaluators: fed the designs in the trials' order (the same warm
+    starts: the same figures to 1e-9), and in reverse order (other warm starts: the figures agree to the
+    discretisation error of the 60-interval event-aligned mesh, whose phases follow the warm-up; up to ~6e-4
+    relative seen, so 2e-3 here)."""
+    rows = read_csv(tiny_run["out"] / "trials.csv")
+    engine = fl.load_engine(U_ENGINE)
+    space = DesignSpace.from_spec(engine, load_design_spec(TINY["design"]))
+    for order, rel in ((rows, 1e-9), (list(reversed(rows)), 2e-3)):
+        evaluator = CycleEvaluator(engine, space)
+        checked = 0
+        for r in order:
+            m = evaluator.evaluate({"diameter": float(r["diameter"]), "rest_level": float(r["rest_level"])})
+            assert m.verdict == r["verdict"], (r["trial"], m.message, r["message"])
+            if m.has_cycle:
+                for key in ("net_power_w", "efficiency", "frequency_hz", "heat_input_w", "min_clearance_m"):
+                    assert num(r[key]) == pytest.approx(getattr(m, key), rel=rel), (r["trial"], key, rel)
+                assert num(r["objective.net_power_w"]) == pytest.approx(m.net_power_w, rel=rel)
+                assert num(r["objective.efficiency"]) == pytest.approx(m.efficiency, rel=rel)
+                # the derived swept volume: stroke times the branch area
+                assert num(r["swept_volume_m3"]) == pytest.approx(
+                    m.stroke_m["main"] * math.pi * float(r["diameter"]) ** 2 / 4, rel=rel)
+                checked += 1
+        assert checked >= 8
+
+
+def test_pareto_set_equals_a_brute_force_filter(tiny_run):
+    rows = read_csv(tiny_run["out"] / "trials.csv")
+    # feasibility from the figures: a stable cycle and the clearance >= 5 mm
+    feasible = [r for r in rows if r["verdict"] == "stable_cycle" and float(r["min_clearance_m"]) >= CLEARANCE]
+    assert {r["trial"] for r in feasible} == {r["trial"] for r in rows if r["feasible"] == "True"}
+    points = {r["trial"]: (float(r["net_power_w"]), float(r["efficiency"])) for r in feasible}
+    expected = {t for t, (p, e) in points.items()
+                if not any(p2 >= p and e2 >= e and (p2 > p or e2 > e) for p2, e2 in points.values())}
+    pareto = read_csv(tiny_run["out"] / "pareto.csv")
+    assert {r["trial"] for r in pareto} == expected
+    assert expected
+    assert (tiny_run["out"] / "pareto.png").stat().st_size > 10_000
+    summary = json.loads((tiny_run["out"] / "study.json").read_text())
+    assert sorted(summary["pareto_trials"]) == sorted(int(t) for t in expected)
+
+
+def test_infeasible_design_is_recorded_with_its_verdict(tiny_run):
+    rows = read_csv(tiny_run["out"] / "trials.csv")
+    row = rows[1]
+    assert (float(row["diameter"]), float(row["rest_level"])) == (INVALID["diameter"], INVALID["rest_level"])
+    assert row["state"] == "pruned" and row["verdict"] == "invalid_design" and row["feasible"] == "False"
+    assert "rest_level" in row["message"]
+    # the same verdict from the design space's own check (independent of the study)
+    engine = fl.load_engine(U_ENGINE)
+    assert not DesignSpace.from_spec(engine, load_design_spec(TINY["design"])).check(INVALID).valid
+    # in the storage: a pruned trial with its verdict and reason
+    study = Study(tiny_run["path"], tiny_run["out"]).optuna_study()
+    trial = study.trials[1]
+    assert trial.state.name == "PRUNED" and trial.user_attrs["verdict"] == "invalid_design"
+
+
+def test_trial_time_limit_prunes_and_the_next_trial_runs(tmp_path):
+    study = Study(write_study(tmp_path, trial_timeout=0.02), tmp_path / "out")
+    slow = study.evaluate_trial({"diameter": 0.035, "rest_level": 0.22})
+    assert slow.state == "pruned" and slow.attrs["verdict"] == "trial_timeout"
+    assert 0.02 <= slow.attrs["wall_time_s"] < 5
+    study.defn.trial_timeout_s = None
+    ok = study.evaluate_trial({"diameter": 0.04, "rest_level": 0.25})
+    reference = CycleEvaluator(study.space.engine, study.space).evaluate({"diameter": 0.04, "rest_level": 0.25})
+    assert ok.state == "complete" and ok.values[0] == pytest.approx(reference.net_power_w, rel=1e-6)
+
+
+def test_pareto_overlay_reproduces_the_net_power(tiny_run, tmp_path):
+    """design_0.yaml with solve_cycle and with 'flpee pss --params': the trial's net power within 1e-6."""
+    from typer.testing import CliRunner
+
+    from flpee_opt.cli import app
+
+    pareto = read_csv(tiny_run["out"] / "pareto.csv")
+    overlay = tiny_run["out"] / "design_0.yaml"
+    target = float(pareto[0]["net_power_w"])
+    data = yaml.safe_load(overlay.read_text())["parameters"]
+    assert data["columns.main.segments.bend.diameter"] == float(pareto[0]["diameter"])
+    engine = fl.load_engine(U_ENGINE, params=[overlay])
+    cycle = fl.solve_cycle(engine, n_intervals=60, ipopt=False, early_death=True)
+    assert cycle.summary()["net_power_w"] == pytest.approx(target, rel=1e-6)
+    result = CliRunner().invoke(app, ["pss", str(U_ENGINE), "--params", str(overlay), "--intervals", "60",
+                                      "--no-plots", "--out", str(tmp_path / "pss")])
+    assert result.exit_code == 0, result.output
+    summary = json.loads((tmp_path / "pss" / "summary.json").read_text())
+    assert summary["net_power_w"] == pytest.approx(target, rel=1e-6)
+
+
+def test_report_command_rewrites_the_same_report(tiny_run):
+    from typer.testing import CliRunner
+
+    from flpee_opt.cli import app
+
+    before = (tiny_run["out"] / "pareto.csv").read_text()
+    (tiny_run["out"] / "pareto.csv").unlink()
+    result = CliRunner().invoke(app, ["study", "report", str(tiny_run["out"])])
+    assert result.exit_code == 0, result.output
+    assert (tiny_run["out"] / "pareto.csv").read_text() == before
+
+
+# --------------------------------------------------------------------------------------------------
+# SIGKILL and resume
+# --------------------------------------------------------------------------------------------------
+def _finished(out: Path, name: str = "tiny"):
+    import optuna
+
+    study = optuna.load_study(study_name=name, storage=open_storage(None, out))
+    return study.get_trials(deepcopy=True)
+
+
+def test_sigkill_and_resume_lose_and_repeat_no_trial(tmp_path):
+    n_trials = 16
+    path = write_study(tmp_path, n_trials=n_trials, sampler={"name": "random", "seed": 5})
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "flpee_opt.cli", "study", "run", str(path), "--out", str(out), "--jobs", "2", "-q"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        deadline = time.time() + 60
+        while time.time() < deadline:
+            time.sleep(0.05)
+            if (out / "journal.log").exists():
+                done = [t for t in _finished(out) if t.state.name in ("COMPLETE", "PRUNED")]
+                if len(done) >= 4:
+                    break
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+    finally:
+        if proc.poll() is None:
+            os.kill(proc.pid, signal.SIGKILL)
+    time.sleep(1.0)
+    before = {t.number: t for t in _finished(out)}
+    time.sleep(1.0)  # the workers died with the parent: nothing more is written
+    assert {t.number: t.state for t in _finished(out)} == {n: t.state for n, t in before.items()}
+    done_before = {n: t for n, t in before.items() if t.state.name in ("COMPLETE", "PRUNED")}
+    running_before = [n for n, t in before.items() if t.state.name == "RUNNING"]
+    assert 4 <= len(done_before) < n_trials
+
+    rerun = subprocess.run(cmd, check=False, capture_output=True, text=True, timeout=120)
+    assert rerun.returncode == 0, rerun.stdout + rerun.stderr
+    after = {t.number: t for t in _finished(out)}
+    finished = {n: t for n, t in after.items() if t.state.name in ("COMPLETE", "PRUNED")}
+    assert len(finished) == n_trials  # the exact total
+    for n, t in done_before.items():  # no finished trial lost or changed
+        assert after[n].state == t.state and after[n].params == t.params and after[n].values == t.values
+    for n in running_before:  # the killed trials: failed and retried with the same design
+        assert after[n].state.name == "FAIL"
+        retries = [t for t in finished.values() if t.user_attrs.get("retry_of") == n]
+        assert len(retries) == 1 and retries[0].params == after[n].params
+    assert all(t.state.name in ("COMPLETE", "PRUNED", "FAIL") for t in after.values())
+    assert sum(t.state.name == "FAIL" for t in after.values()) == len(running_before)
+    designs = [tuple(sorted(t.params.items())) for t in finished.values()]
+    assert len(set(designs)) == len(designs)  # no design evaluated twice
+    rows = read_csv(out / "trials.csv")
+    assert len(rows) == len(after)
+    assert sum(r["state"] in ("complete", "pruned") for r in rows) == n_trials
