@@ -681,11 +681,8 @@ def calibrate(
     opts.input_file("STUDY", study, "a study file (YAML)")
     opts.output_dir("--out", out)
     opts.done()
-    try:
-        from .calibration import calibrate_command
-    except ImportError as exc:  # pragma: no cover - only while the calibration package is incomplete
-        echo_error("error", f"calibration is not available in this build ({exc})")
-        raise typer.Exit(2) from None
+    from .calibration import calibrate_command
+
     folder = ResultFolder(out, echo=_note)
     with folder:
         # the study writes into the staging folder (results.prepare_dir), calibration.json last

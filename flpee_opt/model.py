@@ -24,7 +24,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from .config import CheckValve, Column, ControlledValve, EngineModel, ParameterInfo, parameter_table
+from .config import CheckValve, ControlledValve, EngineModel, ParameterInfo, parameter_table
 from .physics.column import (
     column_acceleration,
     effective_mass,
@@ -562,7 +562,3 @@ def _abs_sum(terms: list[ca.SX]) -> ca.SX:
     for term in terms:
         total += ca.fabs(term)
     return total
-
-
-def column_of(engine: Engine, c: Column) -> int:
-    return [col.name for col in engine.config.columns].index(c.name)
