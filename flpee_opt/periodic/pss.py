@@ -392,11 +392,6 @@ class PeriodicSolver:
         except SimulationError as exc:
             return PSSResult("failed", f"time-stepping failed: {exc}", self.engine, p, timings=timings)
 
-    def resolve(self, previous: PSSResult, p: np.ndarray, max_substeps: int = 8,
-                last_resort: bool = True) -> PSSResult | None:
-        """Continuation from ``previous`` to ``p`` (module function ``resolve``)."""
-        return resolve(previous, p, self.options, max_substeps=max_substeps, last_resort=last_resort)
-
     def _solve(self, p: np.ndarray, x_start: np.ndarray | None, u_start: np.ndarray | None,
                timings: dict[str, float], on_section: bool, m: int, fallback: bool) -> PSSResult:
         engine, options = self.engine, self.options
@@ -690,17 +685,14 @@ def finish(result: PSSResult, options: PSSOptions) -> PSSResult:
     return result
 
 
-def resolve(previous: PSSResult, p: np.ndarray, options: PSSOptions, max_substeps: int = 8,
-            last_resort: bool = True) -> PSSResult | None:
+def resolve(previous: PSSResult, p: np.ndarray, options: PSSOptions, max_substeps: int = 8) -> PSSResult | None:
     """Warm start at new parameter values with the previous schedule, mesh and solution (continuation).
 
     The solve starts from the previous solution; if it fails, the parameter change is split into 2, 4, ...
     up to ``max_substeps`` equal sub-steps, each warm-started from the last (natural-parameter
     continuation with step halving).  Returns None when the previous solution cannot be continued (no
     solution, every subdivision failed, or the new solution leaves the schedule): the caller then runs the
-    full pipeline.  ``last_resort``: IPOPT (up to 300 iterations) on the finest subdivision's last point
-    when Newton fails there; without it a failure returns None at once (a design loop that has a cheaper
-    path prefers that).
+    full pipeline.
     """
     if previous.problem is None or previous.collocation is None or not previous.converged:
         return None
@@ -714,7 +706,7 @@ def resolve(previous: PSSResult, p: np.ndarray, options: PSSOptions, max_substep
         for k in range(1, n + 1):
             # Newton only, except on the finest subdivision's last point: IPOPT's fallback (up to 300
             # iterations) would cost more than halving the step again
-            last_chance = last_resort and n * 2 > max_substeps and k == n
+            last_chance = n * 2 > max_substeps and k == n
             sol = problem.solve(p_old + (p_new - p_old) * k / n, w, method="auto" if last_chance else "newton")
             if not sol.success or check_consistency(engine, schedule, sol):
                 ok = False
