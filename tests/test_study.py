@@ -168,6 +168,28 @@ def test_pareto_set_equals_a_brute_force_filter(tiny_run):
     assert sorted(summary["pareto_trials"]) == sorted(int(t) for t in expected)
 
 
+def test_hypervolume_history_against_a_rectangle_sum(tiny_run):
+    """The final hypervolume (reference: the baseline) against the union of rectangles of the feasible points,
+    computed by a sweep over the first objective; the history never decreases."""
+    rows = read_csv(tiny_run["out"] / "trials.csv")
+    base = next(r for r in rows if r["baseline"] == "True")
+    p0, e0 = float(base["net_power_w"]), float(base["efficiency"])
+    pts = sorted(((float(r["net_power_w"]), float(r["efficiency"])) for r in rows if r["feasible"] == "True"),
+                 reverse=True)
+    area, best_e = 0.0, e0
+    for i, (p, e) in enumerate(pts):  # strips between consecutive powers, height = best efficiency to the right
+        best_e = max(best_e, e)
+        nxt = pts[i + 1][0] if i + 1 < len(pts) else p0
+        area += max(0.0, min(p, max(p0, p)) - max(nxt, p0)) * (best_e - e0)
+    history = read_csv(tiny_run["out"] / "hypervolume.csv")
+    values = [float(h["hypervolume"]) for h in history]
+    assert len(history) == 14 and all(b >= a for a, b in zip(values, values[1:], strict=False))
+    assert values[-1] == pytest.approx(area, rel=1e-9, abs=1e-15)
+    assert area > 0
+    summary = json.loads((tiny_run["out"] / "study.json").read_text())
+    assert set(summary["importances"]["net_power_w"]) == {"diameter", "rest_level"}
+
+
 def test_infeasible_design_is_recorded_with_its_verdict(tiny_run):
     rows = read_csv(tiny_run["out"] / "trials.csv")
     row = rows[1]

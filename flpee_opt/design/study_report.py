@@ -7,7 +7,10 @@
                     trials grey, the baseline marked
 ``design_<n>.yaml`` for the n-th Pareto design (in the order of ``pareto.csv``): an overlay of parameter paths to
                     SI values for ``flpee pss MODEL --params design_<n>.yaml``
-``study.json``      counts, objectives, the Pareto trials' numbers
+``hypervolume.csv`` the hypervolume of the feasible trials so far after each finished trial (reference point:
+                    the baseline's objectives, else the worst feasible values)
+``study.json``      counts, objectives, the Pareto trials' numbers, the final hypervolume, parameter importances
+                    (Optuna's default evaluator) per objective
 """
 
 from __future__ import annotations
@@ -129,11 +132,69 @@ def write_report(storage, out: str | Path, name: str | None = None, echo=print) 
                "objectives": study.user_attrs.get("objectives", []), "pareto_trials": [r["trial"] for r in front],
                "baseline": {m: baseline[f"objective.{m}"] for m in objectives} if baseline else None,
                "pareto_beating_baseline_on_all": _beating(front, baseline, objectives, directions)}
+    history, reference = hypervolume_history(rows, objectives, directions, baseline)
+    write_text(out / "hypervolume.csv", _csv(history) if history else "trial,hypervolume\n")
+    summary["hypervolume"] = {"reference_point": reference, "final": history[-1]["hypervolume"] if history else None,
+                              "note": "of the feasible front, in the objectives' units, from the reference point "
+                                      "(the baseline's objectives, else the worst feasible values)"}
+    summary["importances"] = importances(study, objectives, directions)
     _plot(out / "pareto.png", rows, front, objectives, directions, study.study_name)
     write_json(out / "study.json", summary)
     echo(f"{summary['finished']} trials finished of {summary['n_trials']} ({counts}); {summary['feasible']} feasible; "
          f"{len(front)} on the Pareto front; report in {out}/")
     return summary
+
+
+def hypervolume(points: list[list[float]], reference: list[float], directions: list[str]) -> float:
+    """Hypervolume dominated by ``points`` (objective values) from ``reference`` (points not better than the
+    reference in every objective add nothing); Optuna's exact algorithm on the minimisation form."""
+    import numpy as np
+    from optuna._hypervolume import compute_hypervolume
+
+    sign = np.array([1.0 if d == "maximize" else -1.0 for d in directions])
+    ref = -sign * np.asarray(reference, dtype=float)
+    loss = np.array([-sign * np.asarray(p, dtype=float) for p in points]).reshape(-1, len(directions))
+    loss = loss[np.all(loss < ref, axis=1)]
+    return float(compute_hypervolume(loss, ref)) if len(loss) else 0.0
+
+
+def hypervolume_history(rows, objectives, directions, baseline) -> tuple[list[dict[str, Any]], list[float] | None]:
+    """The hypervolume of the feasible trials up to each finished trial (in trial order)."""
+    feasible = [r for r in rows if r["feasible"]]
+    if not feasible:
+        return [], None
+    if baseline is not None:
+        reference = [float(baseline[f"objective.{m}"]) for m in objectives]
+    else:
+        reference = [(min if d == "maximize" else max)(float(r[f"objective.{m}"]) for r in feasible)
+                     for m, d in zip(objectives, directions, strict=True)]
+    history, points = [], []
+    for r in sorted(rows, key=lambda r: r["trial"]):
+        if r["state"] not in ("complete", "pruned"):
+            continue
+        if r["feasible"]:
+            points.append([float(r[f"objective.{m}"]) for m in objectives])
+        history.append({"trial": r["trial"], "hypervolume": hypervolume(points, reference, directions)})
+    return history, reference
+
+
+def importances(study, objectives, directions) -> dict[str, dict[str, float]]:
+    """Optuna's parameter importances (its default evaluator) per objective, over the COMPLETE trials."""
+    import warnings
+
+    import optuna
+
+    out: dict[str, dict[str, float]] = {}
+    for i, (m, d) in enumerate(zip(objectives, directions, strict=True)):
+        sign = -1.0 if d == "maximize" else 1.0  # the evaluator rates what gives low target values
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                out[m] = {k: float(v) for k, v in optuna.importance.get_param_importances(
+                    study, target=lambda t, i=i, sign=sign: sign * t.values[i]).items()}
+        except (ValueError, RuntimeError, ZeroDivisionError) as exc:  # too few trials, one parameter value, ...
+            out[m] = {"error": str(exc)}  # type: ignore[dict-item]
+    return out
 
 
 def _beating(front, baseline, objectives, directions) -> list[int]:
