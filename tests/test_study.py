@@ -7,6 +7,7 @@ A tiny study (2 design variables, 14 trials) is run once per module (a few secon
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 import math
 import os
@@ -183,7 +184,7 @@ def test_hypervolume_history_against_a_rectangle_sum(tiny_run):
         area += max(0.0, min(p, max(p0, p)) - max(nxt, p0)) * (best_e - e0)
     history = read_csv(tiny_run["out"] / "hypervolume.csv")
     values = [float(h["hypervolume"]) for h in history]
-    assert len(history) == 14 and all(b >= a for a, b in zip(values, values[1:], strict=False))
+    assert len(history) == 14 and all(b >= a for a, b in itertools.pairwise(values))
     assert values[-1] == pytest.approx(area, rel=1e-9, abs=1e-15)
     assert area > 0
     summary = json.loads((tiny_run["out"] / "study.json").read_text())
@@ -304,3 +305,79 @@ def test_sigkill_and_resume_lose_and_repeat_no_trial(tmp_path):
     rows = read_csv(out / "trials.csv")
     assert len(rows) == len(after)
     assert sum(r["state"] in ("complete", "pruned") for r in rows) == n_trials
+
+
+# --------------------------------------------------------------------------------------------------
+# two workers (two 'flpee study run', as on two machines) on one PostgreSQL storage
+# --------------------------------------------------------------------------------------------------
+def _pg_bin(name: str) -> str | None:
+    import glob
+    import shutil
+
+    found = shutil.which(name)
+    if found:
+        return found
+    candidates = sorted(glob.glob(f"/usr/lib/postgresql/*/bin/{name}"))
+    return candidates[-1] if candidates else None
+
+
+@pytest.fixture(scope="module")
+def postgres_url():
+    """A throw-away PostgreSQL server on a free local port (Debian's postgresql package; as the 'postgres' user
+    when the tests run as root), stopped at the end."""
+    import importlib.util
+    import shutil
+    import socket
+    import tempfile
+
+    initdb, pg_ctl = _pg_bin("initdb"), _pg_bin("pg_ctl")
+    driver = next((d for d in ("psycopg", "psycopg2") if importlib.util.find_spec(d)), None)
+    if initdb is None or pg_ctl is None or driver is None:
+        pytest.skip("needs the PostgreSQL server (Debian package postgresql) and psycopg or psycopg2")
+    root = Path(tempfile.mkdtemp(prefix="flpee-pg-"))
+    data = root / "data"
+    prefix: list[str] = []
+    if os.geteuid() == 0:
+        import pwd
+
+        try:
+            user = pwd.getpwnam("postgres")
+        except KeyError:
+            pytest.skip("running as root without a 'postgres' user: the server refuses to run as root")
+        os.chown(root, user.pw_uid, user.pw_gid)
+        prefix = ["runuser", "-u", "postgres", "--"]
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    subprocess.run([*prefix, initdb, "-D", str(data), "-A", "trust", "-U", "postgres"], check=True,
+                   capture_output=True)
+    subprocess.run([*prefix, pg_ctl, "-D", str(data), "-l", str(root / "log"), "-w", "-o",
+                    f"-p {port} -k {root} -c listen_addresses=127.0.0.1", "start"], check=True, capture_output=True)
+    try:
+        yield f"postgresql+{driver}://postgres@127.0.0.1:{port}/postgres"
+    finally:
+        subprocess.run([*prefix, pg_ctl, "-D", str(data), "-m", "immediate", "stop"], check=False,
+                       capture_output=True)
+        shutil.rmtree(root, ignore_errors=True)
+
+
+def test_two_workers_on_postgresql_share_one_exact_total(tmp_path, postgres_url):
+    import optuna
+
+    n_trials = 12
+    path = write_study(tmp_path, n_trials=n_trials, sampler={"name": "random", "seed": 7})
+    cmds = [[sys.executable, "-m", "flpee_opt.cli", "study", "run", str(path), "--out", str(tmp_path / f"m{k}"),
+             "--storage", postgres_url, "-q"] for k in (1, 2)]
+    procs = [subprocess.Popen(c, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True) for c in cmds]
+    outputs = [p.communicate(timeout=180)[0] for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], outputs
+    study = optuna.load_study(study_name="tiny", storage=open_storage(postgres_url, tmp_path))
+    trials = study.get_trials(deepcopy=False)
+    finished = [t for t in trials if t.state.name in ("COMPLETE", "PRUNED")]
+    assert len(finished) == n_trials and len(trials) == n_trials  # exact, no FAIL, nothing left RUNNING
+    designs = [tuple(sorted(t.params.items())) for t in finished]
+    assert len(set(designs)) == n_trials  # no design twice (each worker its own random stream)
+    assert sum(bool(t.user_attrs.get("baseline")) for t in trials) == 1
+    assert len({t.user_attrs["pid"] for t in finished}) == 2  # both workers took trials
+    for k in (1, 2):  # each machine's report has every trial
+        assert len(read_csv(tmp_path / f"m{k}" / "trials.csv")) >= len(finished) - 2

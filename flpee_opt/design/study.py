@@ -413,6 +413,30 @@ class Study:
                                    sampler=make_sampler(self.defn, stream), load_if_exists=True)
 
     @property
+    def is_rdb(self) -> bool:
+        return self.storage_url is not None and "://" in self.storage_url and not self.storage_url.startswith(
+            "journal:")
+
+    @contextlib.contextmanager
+    def storage_lock(self):
+        """Serialises taking trials (and creating the study): a PostgreSQL advisory lock for a postgresql://
+        storage (workers on several machines), else a file lock in the study folder."""
+        if self.is_rdb and self.storage_url.startswith("postgresql"):
+            from sqlalchemy import text
+
+            key = int.from_bytes(self.defn.name.encode()[:8].ljust(8, b"_"), "big") % (2**63)
+            with self.storage().engine.connect() as conn:
+                conn.execute(text("SELECT pg_advisory_lock(:k)"), {"k": key})
+                try:
+                    yield
+                finally:
+                    conn.execute(text("SELECT pg_advisory_unlock(:k)"), {"k": key})
+                    conn.commit()
+        else:
+            with _file_lock(self.out / ".ask.lock"):
+                yield
+
+    @property
     def space(self) -> DesignSpace:
         if self._space is None:
             _, self._space = build_space(self.defn)
@@ -509,16 +533,24 @@ class Study:
         from optuna.trial import TrialState
 
         self.out.mkdir(parents=True, exist_ok=True)
+        with self.storage_lock():
+            return self._prepare(TrialState)
+
+    def _prepare(self, TrialState) -> dict[str, Any]:
         study = self.optuna_study()
         storage = study._storage
         retried = []
-        for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
-            storage.set_trial_user_attr(t._trial_id, "failed_reason", "its worker process died (killed run); "
-                                        "the design is enqueued again")
-            storage.set_trial_state_values(t._trial_id, TrialState.FAIL)
-            study.enqueue_trial(dict(t.params), user_attrs={"retry_of": t.number, **(
-                {"baseline": True} if t.user_attrs.get("baseline") else {})}, skip_if_exists=False)
-            retried.append(t.number)
+        if self.is_rdb:  # other machines' workers may be running: their heartbeats tell the dead ones
+            before = {t.number for t in study.get_trials(deepcopy=False, states=(TrialState.FAIL,))}
+            _fail_stale(study)
+            retried = sorted({t.number for t in study.get_trials(deepcopy=False, states=(TrialState.FAIL,))} - before)
+        else:  # one run per folder (.run.lock): every RUNNING trial belongs to a dead process
+            for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+                storage.set_trial_user_attr(t._trial_id, "failed_reason", "its worker process died (killed run); "
+                                            "the design is enqueued again")
+                storage.set_trial_state_values(t._trial_id, TrialState.FAIL)
+                _enqueue_retry(study, t)
+                retried.append(t.number)
         if not study.user_attrs.get("created"):
             study.set_user_attr("created", time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
             study.set_user_attr("study_file", str(self.path.resolve()))
@@ -537,19 +569,24 @@ class Study:
         evaluate it, tell the storage.  Returns the number of trials this worker ran."""
         from optuna.trial import TrialState
 
-        with _file_lock(self.out / ".ask.lock"):
+        with self.storage_lock():
             existing = len(self.optuna_study().get_trials(deepcopy=False))
-        study = self.optuna_study(stream=1 + worker + 1000 * existing)
+        study = self.optuna_study(stream=1 + worker + 1000 * existing + (os.getpid() % 997 if self.is_rdb else 0))
+        import warnings
+
+        # optuna warns that heartbeats are kept by study.optimize only: this loop keeps them itself (_heartbeat)
+        warnings.filterwarnings("ignore", message=".*[Hh]eartbeat.*")
         dists = self.distributions()
         total = self.defn.spec.n_trials
-        lock_path = self.out / ".ask.lock"
         ran = 0
         while True:
             if deadline is not None and time.time() >= deadline:
                 break
             if max_new is not None and ran >= max_new:
                 break
-            with _file_lock(lock_path):
+            with self.storage_lock():
+                if self.is_rdb:
+                    _fail_stale(study)  # a dead worker's trial (no heartbeat) is failed and enqueued again
                 counted = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE, TrialState.PRUNED,
                                                                    TrialState.RUNNING))
                 if len(counted) >= total:
@@ -557,7 +594,8 @@ class Study:
                 trial = study.ask(dists)
                 trial.set_user_attr("pid", os.getpid())
             design = {name: float(trial.params[name]) for name in dists}
-            out = self.evaluate_trial(design)
+            with _heartbeat(trial, study):
+                out = self.evaluate_trial(design)
             for key, value in out.attrs.items():
                 trial.set_user_attr(key, _clean(value))
             trial.set_user_attr("constraints", out.constraints)
@@ -636,6 +674,38 @@ def _worker_main(path: str, out: str, storage: str | None, deadline: float | Non
                worker=worker)
 
 
+def _enqueue_retry(study, trial) -> None:
+    study.enqueue_trial(dict(trial.params), user_attrs={"retry_of": trial.number, **(
+        {"baseline": True} if trial.user_attrs.get("baseline") else {})}, skip_if_exists=False)
+
+
+def _retry_stale(study, trial) -> None:
+    """RDB heartbeat callback: the trial of a dead worker (FAIL by now) is enqueued again."""
+    _enqueue_retry(study, trial)
+
+
+def _fail_stale(study) -> None:
+    import warnings
+
+    from optuna.storages._heartbeat import fail_stale_trials
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # experimental API warning
+        fail_stale_trials(study)
+
+
+@contextlib.contextmanager
+def _heartbeat(trial, study):
+    """The RDB storage's heartbeat while a trial runs (what study.optimize does; ask/tell does not)."""
+    from optuna.storages._heartbeat import get_heartbeat_thread
+
+    with get_heartbeat_thread(trial._trial_id, study._storage):
+        yield
+
+
+HEARTBEAT_INTERVAL_S, GRACE_PERIOD_S = 5, 20
+
+
 def open_storage(url: str | None, out: Path):
     """The Optuna storage: the journal file in ``out`` by default, else an Optuna storage URL (RDB URLs with
     heartbeats); an unreachable or unknown URL is a :class:`StudyFileError` naming it."""
@@ -647,7 +717,21 @@ def open_storage(url: str | None, out: Path):
         file.parent.mkdir(parents=True, exist_ok=True)
         return JournalStorage(JournalFileBackend(str(file)))
     try:
-        return optuna.storages.RDBStorage(url, heartbeat_interval=30, grace_period=120)
+        import inspect
+        import warnings
+
+        callback = ("heartbeat_stale_trial_callback" if "heartbeat_stale_trial_callback" in
+                    inspect.signature(optuna.storages.RDBStorage).parameters else "failed_trial_callback")
+        for attempt in range(4):  # workers starting together on a new database race to create its tables
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")  # heartbeats are 'experimental'
+                    return optuna.storages.RDBStorage(url, heartbeat_interval=HEARTBEAT_INTERVAL_S,
+                                                      grace_period=GRACE_PERIOD_S, **{callback: _retry_stale})
+            except Exception as exc:
+                if attempt == 3 or "duplicate key" not in str(exc) and "already exists" not in str(exc):
+                    raise
+                time.sleep(0.5 * (attempt + 1))
     except Exception as exc:  # noqa: BLE001 - every failure to open a storage is the URL's problem
         raise StudyFileError(f"--storage: cannot open the storage {url!r}: {type(exc).__name__}: "
                              f"{str(exc).splitlines()[0] if str(exc) else ''}") from None
