@@ -321,6 +321,7 @@ def test_verify_several_unknown_cases_and_a_known_one():
     (["--sweep", "a.b=1:2:three"], ["--sweep", "N must be a whole number", "(got 'three')"]),
     (["--sweep", "a.b=1:2:1"], ["--sweep", "must be between 2 and 1000", "(got 1)"]),
     (["--sweep", "a.b=1:2:nan"], ["--sweep", "N must be a whole number"]),
+    (["--sweep", "a.b=1:2:3", "--sensitivities"], ["--sensitivities", "not a --sweep"]),
 ])
 def test_pss_bad_options(tmp_path, args, fragments):
     text = flpee("pss", U_ENGINE, *args, "--out", tmp_path / "out")
