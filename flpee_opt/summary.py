@@ -128,13 +128,16 @@ def cycle_summary(result: SimulationResult) -> dict[str, Any]:
     chambers: dict[str, Any] = {}
     samples = _cycle_samples(result, t_a, t_b)
     y = result.output_array()[samples] if samples.size else None
+    t_samples = result.t[samples]
     for chamber in config.chambers:
         entry: dict[str, Any] = {}
         if y is not None:
             pk = engine.output_index(f"{chamber.name}.p")
             tk = engine.output_index(f"{chamber.name}.T")
+            # the time average over the cycle (trapezoidal: the samples are unevenly spaced, dense after
+            # every event and on the graded collocation mesh), not the mean of the samples
             entry.update({"p_min_pa": float(y[:, pk].min()), "p_max_pa": float(y[:, pk].max()),
-                          "p_mean_pa": float(y[:, pk].mean()),
+                          "p_mean_pa": float(np.trapezoid(y[:, pk], t_samples) / period),
                           "T_min_k": float(y[:, tk].min()), "T_max_k": float(y[:, tk].max())})
         if chamber.branches:
             entry["indicated_work_j"] = float(dq[_rate(result, f"{chamber.name}.pdV")])

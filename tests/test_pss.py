@@ -65,6 +65,16 @@ def test_collocation_matches_time_stepping(engine_cycles):
     assert abs(got["balance"]["energy_residual"]) < 1e-5
 
 
+def test_mean_pressures_are_time_averages_of_both_methods(engine_cycles):
+    """The cycle-mean chamber pressures of the summary are time averages: the collocation cycle (graded mesh)
+    and the time-stepping cycle (samples dense at events) agree, as two methods of one integral."""
+    name, engine, stepping, pss = engine_cycles
+    ref, got = cycle_summary(stepping), pss.summary()
+    for chamber, values in ref["chambers"].items():
+        assert got["chambers"][chamber]["p_mean_pa"] == pytest.approx(values["p_mean_pa"], rel=2e-4), chamber
+        assert values["p_min_pa"] < values["p_mean_pa"] < values["p_max_pa"]
+
+
 def test_floquet_multiplier_matches_perturbation_decay(engine_cycles):
     name, engine, _, pss = engine_cycles
     if name != "u_engine":

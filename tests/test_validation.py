@@ -122,8 +122,8 @@ def test_nominal_record_agrees_within_the_noise(nominal):
 
 def _reference(sets: list[str]) -> dict[str, float]:
     """The indicators' reference values straight from the periodic cycle (no validation code): frequency and
-    pneumatic power from its summary, extremes and time averages (trapezoidal over the collocation points;
-    the summary's ``p_mean_pa`` is a plain mean of the graded mesh's samples) of its outputs."""
+    pneumatic power from its summary, extremes and time averages (trapezoidal over the collocation points)
+    of its outputs."""
     engine = build_engine(load_model(U_ENGINE, sets))
     res = periodic_steady_state(engine)
     s = res.summary()
