@@ -262,7 +262,9 @@ def _finished(out: Path, name: str = "tiny"):
 
 def test_sigkill_and_resume_lose_and_repeat_no_trial(tmp_path):
     n_trials = 16
-    path = write_study(tmp_path, n_trials=n_trials, sampler={"name": "random", "seed": 5})
+    design = {"variables": {**TINY["design"]["variables"], "rest_level": {
+        **TINY["design"]["variables"]["rest_level"], "upper": "300 mm"}}}  # no slow dying designs (13 s at 409 mm)
+    path = write_study(tmp_path, n_trials=n_trials, sampler={"name": "random", "seed": 5}, design=design)
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "flpee_opt.cli", "study", "run", str(path), "--out", str(out), "--jobs", "2", "-q"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
@@ -381,3 +383,23 @@ def test_two_workers_on_postgresql_share_one_exact_total(tmp_path, postgres_url)
     assert len({t.user_attrs["pid"] for t in finished}) == 2  # both workers took trials
     for k in (1, 2):  # each machine's report has every trial
         assert len(read_csv(tmp_path / f"m{k}" / "trials.csv")) >= len(finished) - 2
+
+
+def test_a_trial_left_running_is_failed_and_retried_with_its_design(tmp_path):
+    """Deterministic companion of the SIGKILL test: a trial taken and never told (its process died)."""
+    path = write_study(tmp_path, n_trials=3, sampler={"name": "random", "seed": 2})
+    out = tmp_path / "out"
+    first = Study(path, out)
+    first.prepare()
+    stuck = first.optuna_study().ask(first.distributions())  # the baseline, taken and never told
+    assert stuck.number == 0
+    second = Study(path, out)
+    summary = second.run(jobs=1, echo=lambda s: None, progress=False)
+    assert summary["finished"] == 3
+    trials = second.optuna_study().get_trials(deepcopy=False)
+    assert trials[0].state.name == "FAIL" and "died" in trials[0].user_attrs["failed_reason"]
+    retry = [t for t in trials if t.user_attrs.get("retry_of") == 0]
+    assert len(retry) == 1 and retry[0].params == trials[0].params and retry[0].user_attrs["baseline"]
+    assert retry[0].values[0] == pytest.approx(CycleEvaluator(second.space.engine, second.space).evaluate(
+        second.space.baseline).net_power_w, rel=1e-9)
+    assert sum(t.state.name in ("COMPLETE", "PRUNED") for t in trials) == 3 and len(trials) == 4
