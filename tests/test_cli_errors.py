@@ -525,6 +525,13 @@ def test_study_run_bad_study_file(tmp_path, changes, fragments):
     names(text, *fragments)
 
 
+def test_study_unreachable_storage_and_worker_without_storage(tmp_path):
+    url = "postgresql://nobody@127.0.0.1:1/flpee"
+    text = flpee("study", "run", _study_file(tmp_path), "--out", tmp_path / "out", "--storage", url)
+    names(text, "--storage", "cannot open the storage", url)
+    names(flpee("study", "worker", _study_file(tmp_path)), "--storage", "shared storage")
+
+
 def test_study_report_bad_folder(tmp_path):
     names(flpee("study", "report", tmp_path / "nowhere"), "DIR", "no such folder")
     names(flpee("study", "report", tmp_path), "DIR", "holds no study journal")

@@ -859,6 +859,27 @@ def register(app) -> None:
             _fail(exc)
         raise typer.Exit(code)
 
+    @sub.command("worker")
+    def worker(study: Path,
+               storage: Annotated[str | None, typer.Option(help="The study's shared storage URL (postgresql://...)")]
+               = None,
+               out: Annotated[Path | None, typer.Option(help="Local folder (lock, report; default "
+                                                           "results/<study name>)")] = None,
+               jobs: Annotated[int, typer.Option(help="Worker processes")] = 1,
+               quiet: Annotated[bool, typer.Option("--quiet", "-q")] = False) -> None:
+        """Add workers to a study in a shared storage (from this or another machine): the same as
+        'flpee study run STUDY --storage URL'."""
+        if storage is None:
+            from ..cli_errors import NO_VALUE, InputError
+
+            message = "a worker needs the study's shared storage (e.g. postgresql://user@host/db)"
+            raise InputError([("--storage", message, NO_VALUE)], "invalid options of flpee study worker")
+        try:
+            code = study_run_command(study, out, jobs, storage, quiet, typer.echo)
+        except DesignError as exc:
+            _fail(exc)
+        raise typer.Exit(code)
+
     @sub.command("report")
     def report(folder: Annotated[Path, typer.Argument(metavar="DIR", help="The study folder")],
                storage: Annotated[str | None, typer.Option(help="Optuna storage URL (default DIR/journal.log)")]
