@@ -149,6 +149,10 @@ class Friction(Strict):
     turbulent_coefficient: NonNegative("quadratic_damping") = 0.0
     minor_loss_k: NonNegative("dimensionless") = 0.0
     laminar_wall_friction: bool = True
+    # which laminar wall-friction law: 'steady' (Hagen-Poiseuille) or 'oscillatory' (the pipe's laminar
+    # impedance at ``frequency``, the column's oscillation frequency: see physics.friction)
+    wall_law: Literal["steady", "oscillatory"] = "steady"
+    frequency: Positive("frequency") | None = None
 
 
 class Generator(Strict):
@@ -197,6 +201,17 @@ class Column(Strict):
                 "engines from several columns whose branches share a gas chamber"
             )
         return value
+
+    @model_validator(mode="after")
+    def _oscillatory_wall_law(self) -> Column:
+        """The oscillatory wall law needs the frequency (its Womersley-number range: ``EngineModel``)."""
+        friction = self.friction
+        if not friction.laminar_wall_friction or friction.wall_law != "oscillatory":
+            return self
+        if friction.frequency is None:
+            raise ValueError("friction.wall_law 'oscillatory' needs friction.frequency, the column's oscillation "
+                             "frequency (e.g. '0.75 Hz')")
+        return self
 
     @model_validator(mode="after")
     def _initial_levels_inside(self) -> Column:
@@ -434,6 +449,18 @@ class EngineModel(Strict):
         sec = self.simulation.poincare
         if sec.branch is not None and sec.branch not in branch_names:
             errors.append(f"simulation.poincare.branch: unknown branch {sec.branch!r} (known: {branch_names})")
+        nu = self.liquid.viscosity / self.liquid.density
+        for column in self.columns:
+            friction = column.friction
+            if not (friction.laminar_wall_friction and friction.wall_law == "oscillatory" and friction.frequency):
+                continue
+            for piece, diameter in [(b.name, b.diameter) for b in column.branches] + [
+                    (seg.name, seg.diameter) for seg in column.segments]:
+                wo = 0.5 * diameter * math.sqrt(2 * math.pi * friction.frequency / nu) if nu > 0 else math.inf
+                if wo < 5.0:
+                    errors.append(f"columns.{column.name}.friction.wall_law: 'oscillatory' needs a Womersley number "
+                                  f"R sqrt(omega/nu) of at least 5 in every pipe, and {piece!r} has {wo:.3g} (the law's "
+                                  "expansion does not hold there: use wall_law 'steady')")
         if errors:
             raise ValueError("; ".join(errors))
         return self

@@ -32,7 +32,13 @@ from .physics.column import (
     gravity_potential,
     pressure_force,
 )
-from .physics.friction import column_loss_force, generator_force, laminar_damping, minor_loss_damping
+from .physics.friction import (
+    column_loss_force,
+    generator_force,
+    laminar_damping,
+    minor_loss_damping,
+    oscillatory_wall_friction,
+)
 from .physics.gas_space import gas_pressure, gas_space_rates
 from .physics.heat import wall_heat_flow
 from .physics.orifice import orifice_flow
@@ -391,7 +397,11 @@ def build_engine(model: EngineModel) -> Engine:
         k_pieces.append((P[f"{prefix}.friction.minor_loss_k"], a1))
         m_eff = effective_mass(rho, pieces, a1)
         viscous = P[f"{prefix}.friction.viscous_coefficient"]
-        if column.friction.laminar_wall_friction:
+        if column.friction.laminar_wall_friction and column.friction.wall_law == "oscillatory":
+            omega = 2 * math.pi * P[f"{prefix}.friction.frequency"]
+            c_wall, m_wall = oscillatory_wall_friction(rho, mu, omega, pieces, a1)
+            viscous, m_eff = viscous + c_wall, m_eff + m_wall
+        elif column.friction.laminar_wall_friction:
             viscous = viscous + laminar_damping(mu, pieces, a1)
         turbulent = P[f"{prefix}.friction.turbulent_coefficient"] + minor_loss_damping(rho, k_pieces, a1)
         dry = P[f"{prefix}.friction.dry_force"]

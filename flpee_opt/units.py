@@ -41,6 +41,7 @@ SI_UNITS: dict[str, str] = {
     "power": "W",
     "energy": "J",
     "mass_flow": "kg/s",
+    "frequency": "1/s",
 }
 
 

@@ -49,6 +49,7 @@ from scipy.linalg import eigh
 from scipy.optimize import brentq, minimize_scalar
 
 from .config import EngineModel, ModelError, apply_override, build_model, load_raw
+from .units import to_si
 
 #: standard gravity (m/s^2), the value of the model (ISO 80000-3)
 G_STANDARD = 9.80665
@@ -599,6 +600,55 @@ def _case_tus1(raw: dict[str, Any], case: str) -> CaseResult:
     return CaseResult(case, checks, [panel], config=cfg)
 
 
+def womersley_decrement(length: float, radius: float, nu: float) -> tuple[float, float]:
+    """Logarithmic decrement and frequency (Hz) of the free oscillation of a uniform open U-tube of liquid
+    length ``length`` and radius ``radius`` in exact laminar flow (kinematic viscosity ``nu``): the dominant
+    root lambda of  lambda^2 L + 2 g (1 - 2 I1(q R) / (q R I0(q R))) = 0,  q = sqrt(lambda / nu)  (the mean
+    velocity of oscillatory pipe flow, Womersley 1955, with the restoring head 2 g x / L), by Newton on its
+    real and imaginary parts from the inviscid root i sqrt(2 g / L).  Written with scipy's Bessel functions,
+    independently of ``flpee_opt.physics``."""
+    from scipy.optimize import fsolve
+    from scipy.special import ive  # exponentially scaled: the ratio I1/I0 without overflow at large q R
+
+    def residual(z: np.ndarray) -> list[float]:
+        lam = complex(z[0], z[1])
+        qr = np.sqrt(lam / nu) * radius
+        value = lam**2 * length + 2 * G_STANDARD * (1 - 2 * ive(1, qr) / (qr * ive(0, qr)))
+        return [value.real, value.imag]
+
+    w0 = math.sqrt(2 * G_STANDARD / length)
+    re, im = fsolve(residual, [-1e-3 * w0, w0], xtol=1e-12)
+    return -2 * math.pi * re / im, im / (2 * math.pi)
+
+
+def _case_tus1c(raw: dict[str, Any], case: str) -> CaseResult:
+    """Open uniform U-tube with the oscillatory wall law at two diameters and two bend lengths."""
+    checks, curves = [], []
+    column_name = raw["columns"][0]["name"]
+    for diameter, bend in ((0.03, 0.2), (0.03, 0.8), (0.05, 0.2), (0.05, 0.8)):
+        variant = copy.deepcopy(raw)
+        column = variant["columns"][0]
+        for branch in column["branches"]:
+            branch["diameter"] = diameter
+        column["segments"][0].update(diameter=diameter, length=bend)
+        length = sum(to_si(b["rest_level"], "length") for b in column["branches"]) + bend
+        f0 = math.sqrt(2 * G_STANDARD / length) / (2 * math.pi)
+        column["friction"]["frequency"] = f0  # the law's frequency: the column's own (natural) frequency
+        cfg, engine = _build(variant)
+        col = _column_props(cfg, cfg.columns[0])
+        delta_ref, f_ref = womersley_decrement(length, diameter / 2, cfg.liquid.viscosity / cfg.liquid.density)
+        result = _simulate(engine, cfg, 6.0 / f0)
+        _, x_tops = _extrema(result, engine, col.branch1, "top")
+        delta = float(np.mean(np.log(x_tops[:-1] / x_tops[1:]))) if len(x_tops) >= 2 else math.nan
+        label = f"D {diameter * 1e3:.0f} mm, L {length:.2f} m"
+        checks.append(Check(case, f"decrement, {label}, vs exact Womersley root", delta, delta_ref, 2e-2))
+        t_tops, _ = _extrema(result, engine, col.branch1, "top")
+        checks.append(Check(case, f"frequency (Hz), {label}, vs exact root", _frequency(t_tops), f_ref, 2e-3))
+        curves.append(Curve(label, result.t, 1e3 * _sample(result, engine, f"{column_name}.x")))
+    panel = Panel(f"{case}: open U-tube, laminar oscillatory wall friction", "t (s)", "x (mm)", curves)
+    return CaseResult(case, checks, [panel], config=None)
+
+
 def _case_tus2(raw: dict[str, Any], case: str) -> CaseResult:
     cfg, engine = _build(raw)
     mech = _Mechanics(cfg)
@@ -1127,6 +1177,9 @@ _CASES: list[CaseSpec] = [
              "f = sqrt(2g/L)/(2 pi) (closed form)", "0.2 %", _case_tus1),
     CaseSpec("TUS1b", "tus1b_open_nonuniform.yaml", "gravity oscillation, open heads, non-uniform U",
              "f = sqrt(g (1/A1+1/A2) / sum L_i/A_i)/(2 pi) (closed form)", "0.2 %", _case_tus1),
+    CaseSpec("TUS1c", "tus1c_oscillatory_wall.yaml", "laminar oscillatory wall friction, open uniform U, "
+             "2 diameters x 2 lengths", "dominant root of the characteristic equation with the exact pipe "
+             "impedance (Womersley; scipy Bessel functions)", "2 % (decrement), 0.2 % (frequency)", _case_tus1c),
     CaseSpec("TUS2", "tus2_gas_spring.yaml", "adiabatic gas springs, closed heads, small and large amplitude",
              "linearised stiffness gamma p A^2/V per side + gravity; nonlinear 1-DOF ODE (scipy DOP853)",
              "0.5 %", _case_tus2),

@@ -9,6 +9,12 @@
   0.5 rho A_ref sum_s K_s (A_ref/A_s)^2  (dp = K rho u^2 / 2 in a segment of area A_s).
 
 The referral to A_ref keeps the dissipated power: F v_ref = sum_s dp_s A_s u_s.
+
+The laminar wall friction is either the steady Hagen-Poiseuille law above or, for columns oscillating at
+a Womersley number Wo = R sqrt(omega/nu) well above 1 (the shipped 40 mm rig at 0.75 Hz: Wo ~ 43, a
+Stokes layer of sqrt(2 nu/omega) ~ 0.65 mm), the laminar oscillatory-flow law of
+:func:`oscillatory_wall_friction`: a damping and an added mass from the pipe's impedance at the
+oscillation frequency.
 """
 
 from __future__ import annotations
@@ -21,6 +27,37 @@ import casadi as ca
 def laminar_damping(viscosity, lengths_areas, reference_area):
     """8 pi mu sum L_s (A_ref/A_s)^2 (N s/m) for pipe pieces (length m, area m^2)."""
     return 8.0 * math.pi * viscosity * sum(length * (reference_area / area) ** 2 for length, area in lengths_areas)
+
+
+def oscillatory_wall_friction(density, viscosity, omega, lengths_areas, reference_area):
+    """Laminar oscillatory wall friction of pipe pieces at angular frequency ``omega`` (rad/s): returns the
+    damping c_w (N s/m) and the added mass m_w (kg), both referred to A_ref.
+
+    Fully developed laminar flow in a pipe of radius R driven harmonically (Womersley 1955; Uchida 1956):
+    the mean velocity u and the pressure gradient G are related by rho i omega u = G (1 - F),
+    F = 2 I1(z) / (z I0(z)), z = R sqrt(i omega / nu) = Wo e^(i pi/4), Wo = R sqrt(omega/nu).  Per unit
+    length the piece then acts as a mass rho A Re[1/(1 - F)] and a damping -rho A omega Im[1/(1 - F)]
+    (the wall shear's in-phase and quadrature parts).  With the asymptotic ratio
+    I1(z)/I0(z) = 1 - 1/(2z) + O(z^-2) (Abramowitz & Stegun 9.7.1), F = 2/z - 1/z^2, i.e.
+
+        1 - F = a + i b,   a = 1 - sqrt(2)/Wo,   b = sqrt(2)/Wo - 1/Wo^2,
+        c_s = rho A_s L_s omega b / (a^2 + b^2),   m_s = rho A_s L_s (a / (a^2 + b^2) - 1)   (beyond rho A L)
+
+    referred like the other losses: c_w = sum c_s (A_ref/A_s)^2, m_w = sum m_s (A_ref/A_s)^2.  To leading
+    order c_s = pi D_s L_s sqrt(rho mu omega / 2) (the Stokes-layer law) and m_s = c_s / omega.  Valid for
+    Wo >~ 5 (the engine file's check); at Wo = 30 the decrement of an open U-tube agrees with the exact
+    root of its characteristic equation to 1e-4 (``flpee verify --case TUS1c``)."""
+    c_total, m_total = 0.0, 0.0
+    for length, area in lengths_areas:
+        radius = (area / math.pi) ** 0.5
+        wo = radius * (omega * density / viscosity) ** 0.5
+        a = 1.0 - 2.0**0.5 / wo
+        b = 2.0**0.5 / wo - 1.0 / wo**2
+        norm = a * a + b * b
+        scale = density * area * length * (reference_area / area) ** 2
+        c_total += scale * omega * b / norm
+        m_total += scale * (a / norm - 1.0)
+    return c_total, m_total
 
 
 def minor_loss_damping(density, k_areas, reference_area):
