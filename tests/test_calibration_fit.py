@@ -333,3 +333,16 @@ def test_tus1_two_records_coverage_over_seeds():
         ss = float(np.sum(zs[:, j] ** 2))
         assert chi2.ppf(0.005, n) < ss < chi2.ppf(0.995, n), f"{path}: sum z^2 = {ss:.1f}; {report}"
     assert int(np.sum(np.array(chis) > chi2.ppf(0.95, 2))) <= int(binom.isf(0.01, n, 0.05)), report
+
+
+def test_solver_failure_of_a_study_is_exit_1(tmp_path, capsys):
+    """A well-posed study whose solver fails exits 1 with IPOPT's status (bad input exits 2)."""
+    from flpee_opt.calibration import calibrate_command
+
+    study = tmp_path / "stalls.yaml"
+    study.write_text(yaml.safe_dump({
+        "name": "stalls", "engine": str(TUS1), "records": [{"file": str(DATA / "calib_tus1_run1.csv")}],
+        "channels": {"lidar": {}}, "parameters": {DRY: {"initial": "0.05 N", "lower": "0 N", "upper": "1 N"}},
+        "estimator": {"max_iter": 2, "continuation": False, "stick_schedule": False}}))
+    assert calibrate_command(str(study), str(tmp_path / "out")) == 1
+    assert "IPOPT failed with status 'Maximum_Iterations_Exceeded'" in capsys.readouterr().err

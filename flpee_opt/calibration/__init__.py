@@ -17,6 +17,7 @@ from pathlib import Path
 from .estimator import (  # noqa: F401
     CalibrationError,
     CalibrationResult,
+    CalibrationSolverError,
     ChannelFit,
     Estimator,
     EstimatorOptions,
@@ -31,8 +32,8 @@ from .synthetic import SyntheticChannel, SyntheticSpec, synthetic_record  # noqa
 def calibrate_command(study_path: str, out_dir: str, verbose: bool = False) -> int:
     """``flpee calibrate STUDY.yaml --out DIR``.  Exit code 0: fitted, identifiable, residuals white at the stated
     noise level; 1: fitted, but some parameters are not identifiable (then no calibrated.yaml is written) or the
-    residuals are not white noise at the sensor level (calibrated.yaml is written); 2: invalid study, record or
-    engine, or the solver failed."""
+    residuals are not white noise at the sensor level (calibrated.yaml is written), or the solver failed (its
+    status and a hint); 2: invalid study, record or engine."""
     from rich.console import Console
     from rich.table import Table
 
@@ -43,6 +44,9 @@ def calibrate_command(study_path: str, out_dir: str, verbose: bool = False) -> i
     err = Console(stderr=True, soft_wrap=True)
     try:
         result, summary = run_study(study_path, out_dir, verbose=verbose)
+    except CalibrationSolverError as exc:
+        err.print(f"[red]solver failed:[/red] {exc}", markup=True, highlight=False)
+        return 1
     except (StudyError, RecordError, ModelError, CalibrationError) as exc:
         err.print(f"[red]error:[/red] {exc}", markup=True, highlight=False)
         return 2

@@ -56,6 +56,11 @@ class CalibrationError(RuntimeError):
     """The estimation problem is ill-posed or the solver failed; the message says why and what to try."""
 
 
+class CalibrationSolverError(CalibrationError):
+    """The problem was well posed but the solver failed (IPOPT's status, or the simulation at the estimate):
+    ``flpee calibrate`` exits 1 for it, 2 for the other calibration errors (bad input)."""
+
+
 # --------------------------------------------------------------------------------------------------
 # problem description
 # --------------------------------------------------------------------------------------------------
@@ -1003,7 +1008,7 @@ class Estimator:
                 "Invalid_Number_Detected": "the model produced NaN/inf during the iterations: tighten the bounds "
                                            "(e.g. keep friction and discharge coefficients positive)",
             }.get(status, "run with estimator.verbose: true to see the IPOPT log")
-            raise CalibrationError(f"IPOPT failed with status {status!r} after {sum(iters)} iterations (stage {label}, "
+            raise CalibrationSolverError(f"IPOPT failed with status {status!r} after {sum(iters)} iterations (stage {label}, "
                                    f"smoothing width {pv[0]:g} m/s): {hint}")
         self._status = status
         return np.asarray(sol["x"]).ravel()[: self.W.numel()]
@@ -1384,7 +1389,7 @@ class Estimator:
         try:
             exact = self._exact_eval(wq)
         except SimulationError as exc:
-            raise CalibrationError(f"the event-driven simulation at the estimate failed: {exc}") from None
+            raise CalibrationSolverError(f"the event-driven simulation at the estimate failed: {exc}") from None
         cost = float(exact["r"] @ exact["r"])
         n = len(exact["r"])
         log: list[dict[str, Any]] = []
