@@ -468,6 +468,7 @@ def _free_port() -> int:
     (["--port", "http"], ["--port", "(got 'http')"]),
     (["--speed", "-1"], ["--speed", "positive"]),
     (["--speed", "nan"], ["--speed", "positive"]),
+    (["--speed", "inf"], ["--speed", "finite"]),
 ])
 def test_dashboard_bad_options(tmp_path, args, fragments):
     names(flpee("dashboard", tmp_path, *args), *fragments)

@@ -6,6 +6,7 @@ record invalid), with a message that says which and why.
 
 from __future__ import annotations
 
+import math
 import socket
 import sys
 import tempfile
@@ -21,8 +22,8 @@ def check_options(records_dir: str | None, port: int, engine: str | None, replay
     """Validate the options; returns (records folder or None for a fresh replay folder, engine path)."""
     if not 1 <= int(port) <= 65535:
         raise OptionError(f"--port {port}: a TCP port is 1..65535")
-    if not speed > 0:
-        raise OptionError(f"--speed {speed}: must be positive")
+    if not (speed > 0 and math.isfinite(speed)):
+        raise OptionError(f"--speed {speed}: must be a positive, finite factor of the acquisition rate (got {speed!r})")
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         try:
             s.bind((address, int(port)))
