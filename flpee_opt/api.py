@@ -104,7 +104,7 @@ def calibrate(study_or_engine: Engine | str | Path, out: str | Path | None = Non
     """Least-squares calibration.
 
     * ``calibrate("study.yaml", out=...)``: a calibration study file (``flpee calibrate``), optionally
-      writing its result folder;
+      writing its result folder (crash-safe: staged, moved into place when complete);
     * ``calibrate(engine_or_engine_file, records=[RecordFit...], channels=[ChannelFit...],
       parameters=[FreeParameter...], options=EstimatorOptions(...))``: the fit itself; an engine from
       :func:`load_engine` keeps its overrides.
@@ -116,7 +116,13 @@ def calibrate(study_or_engine: Engine | str | Path, out: str | Path | None = Non
     if records is None:
         if isinstance(study_or_engine, Engine):
             raise TypeError("calibrate(engine, ...) needs records=, channels= and parameters= (or give a study file)")
-        result, _ = run_study(study_or_engine, out)
+        if out is None:
+            return run_study(study_or_engine, None)[0]
+        from .results import ResultFolder
+
+        with ResultFolder(out) as folder:  # crash-safe, as ``flpee calibrate`` writes it
+            result, _ = run_study(study_or_engine, out)
+            folder.commit()
         return result
     if isinstance(study_or_engine, Engine):
         if study_or_engine.source is None:
