@@ -23,6 +23,12 @@ schedule structure) for all designs, and the stable cycles it has found:
    (``CycleEvaluator._warm_start``).  Design #14 of the benchmark is the case: its warm-up stops with the
    tank below the relief pressure and Newton finds the unstable cycle with the discharge valve shut.
 
+Reproducibility: a collocation problem is cached by schedule structure and keeps the mesh laid out for the
+first design of that structure, so the figures of one design can differ by the difference of two mesh
+errors (up to ~6e-4 relative in net power at 60 intervals, measured by the study tests) depending on the
+designs evaluated before it; the verdict does not.  Use 120 intervals (the mesh of ``flpee pss``) where
+that matters.
+
 Starting a design from its neighbour's whole cycle state is not faster: random designs lie too far apart,
 and a neighbour's stroke can overshoot the new cylinders.  A warm start finds the stable cycle nearest to
 the neighbour's operating point: an engine with two stable cycles at one design would need time-stepping
