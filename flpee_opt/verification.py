@@ -43,12 +43,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 from scipy.integrate import quad, solve_ivp
 from scipy.linalg import eigh
 from scipy.optimize import brentq, minimize_scalar
 
-from .config import EngineModel, ModelError, apply_override, build_model, load_raw
+from .config import EngineModel, apply_override, build_model, load_raw, override_items
 from .units import to_si
 
 #: standard gravity (m/s^2), the value of the model (ISO 80000-3)
@@ -1245,26 +1244,12 @@ def run_case(name: str, overrides: list[str] | dict[str, Any] | None = None) -> 
     dict).  Model and reference are both computed from the overridden parameters."""
     spec = _spec(name)
     raw = copy.deepcopy(load_raw(TUS_DIR / spec.file))
-    for key, value in _override_pairs(overrides):
+    for key, value in override_items(overrides):
         apply_override(raw, key, value)
     wall0 = time.perf_counter()
     result = spec.run(raw, spec.name)
     result.runtime_s = time.perf_counter() - wall0
     return result
-
-
-def _override_pairs(overrides: list[str] | dict[str, Any] | None) -> list[tuple[str, Any]]:
-    if overrides is None:
-        return []
-    if isinstance(overrides, dict):
-        return list(overrides.items())
-    pairs = []
-    for text in overrides:
-        key, sep, value = text.partition("=")
-        if not sep:
-            raise ModelError(f"override {text!r}: expected PATH=VALUE, e.g. columns.u.branches.left.diameter='50 mm'")
-        pairs.append((key.strip(), yaml.safe_load(value.strip())))
-    return pairs
 
 
 def _fmt(value: float) -> str:

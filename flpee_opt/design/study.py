@@ -56,7 +56,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import typer
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError
 
 from ..config import format_pydantic_errors, read_yaml_mapping
 from ..units import UnitError, to_si
@@ -104,35 +104,30 @@ def metric_dimension(metric: str) -> str:
     return "dimensionless"
 
 
+def _known_metric(value: str) -> str:
+    problem = _metric_problem(value)
+    if problem:
+        raise ValueError(problem)
+    return value
+
+
+#: a metric name of the study file (a CycleMetrics field, a per-entry field or a derived metric)
+Metric = Annotated[str, AfterValidator(_known_metric)]
+
+
 class ObjectiveSpec(_Strict):
     """One objective: a metric and its direction."""
 
-    metric: str
+    metric: Metric
     direction: Literal["maximize", "minimize"]
-
-    @field_validator("metric")
-    @classmethod
-    def _known(cls, value: str) -> str:
-        problem = _metric_problem(value)
-        if problem:
-            raise ValueError(problem)
-        return value
 
 
 class ConstraintSpec(_Strict):
     """A constraint ``min <= metric <= max`` (bounds as bare SI numbers or unit strings)."""
 
-    metric: str
+    metric: Metric
     min: float | str | None = None
     max: float | str | None = None
-
-    @field_validator("metric")
-    @classmethod
-    def _known(cls, value: str) -> str:
-        problem = _metric_problem(value)
-        if problem:
-            raise ValueError(problem)
-        return value
 
     def bounds(self) -> tuple[float | None, float | None]:
         dim = metric_dimension(self.metric)
