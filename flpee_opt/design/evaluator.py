@@ -186,16 +186,16 @@ class CycleEvaluator:
                 return CycleMetrics("invalid_design", check.message, design=design)
             p, z = check.p, self.space.to_unit(check.design)
         result, warm = None, False
-        if self.options.warm_start and self._solved:
+        neighbour = self._neighbour(z)
+        if neighbour is not None:
             # the engine's own start, with the slow states (buffer tank, heater) of the nearest solved cycle
-            x0 = np.asarray(self.engine.initial_state(p)).ravel()
-            x0[self._slow] = self._solved[self._nearest(z)][1].collocation.x0[self._slow]
+            x0 = self._with_slow_states(np.asarray(self.engine.initial_state(p)).ravel(), neighbour)
             result, warm = self.solver.solve(p, x0, fallback=False), True
         if result is None or result.verdict != "cycle":
             result, warm = self.solver.solve(p, fallback=False), False  # from the engine's own start
-        if result.needs_fallback and self.options.warm_start and self._solved:
+        if result.needs_fallback and neighbour is not None:
             # before the time-stepping fallback (hundreds of cycles), one cheap attempt from the nearest cycle
-            nearby = self._warm_start(z, p, result)
+            nearby = self._warm_start(p, result, neighbour)
             if nearby is not None:
                 result, warm = nearby, True
         if result.needs_fallback:
@@ -209,13 +209,24 @@ class CycleEvaluator:
                 del self._solved[0]
         return metrics
 
-    def _nearest(self, z: np.ndarray) -> int:
-        """Index of the solved stable design nearest to the unit-cube point ``z``."""
-        if not z.size:
-            return len(self._solved) - 1
-        return int(np.argmin([float(np.linalg.norm(zz - z)) for zz, _ in self._solved]))
+    def _neighbour(self, z: np.ndarray) -> tuple[PSSResult, float] | None:
+        """The stable result of the solved design nearest to the unit-cube point ``z`` and its distance, or
+        None (no warm start, none solved yet, or none within ``warm_start_max_distance``)."""
+        if not self.options.warm_start or not self._solved:
+            return None
+        distances = [float(np.linalg.norm(zz - z)) if z.size else 0.0 for zz, _ in self._solved]
+        k = int(np.argmin(distances)) if z.size else len(self._solved) - 1
+        if distances[k] > self.options.warm_start_max_distance:
+            return None
+        return self._solved[k][1], distances[k]
 
-    def _warm_start(self, z: np.ndarray, p: np.ndarray, failed: PSSResult) -> PSSResult | None:
+    def _with_slow_states(self, x: np.ndarray, neighbour: tuple[PSSResult, float]) -> np.ndarray:
+        """``x`` with the slow states (fixed-volume gas spaces) of the neighbour's cycle start."""
+        x = x.copy()
+        x[self._slow] = neighbour[0].collocation.x0[self._slow]
+        return x
+
+    def _warm_start(self, p: np.ndarray, failed: PSSResult, neighbour: tuple[PSSResult, float]) -> PSSResult | None:
         """A second attempt at a design whose pipeline failed or found an unstable cycle, before the
         time-stepping fallback: the slow states (mass and temperature of the fixed-volume gas spaces: the
         buffer tank and the heater, hundreds of cycles to settle, and independent of the columns' geometry)
@@ -227,18 +238,13 @@ class CycleEvaluator:
         natural = failed.natural
         if natural is None or len(natural.sections) < 1:
             return None
-        k = self._nearest(z)
-        distance = float(np.linalg.norm(self._solved[k][0] - z)) if z.size else 0.0
-        if distance > self.options.warm_start_max_distance:
-            return None
-        x = natural.sections[-1][1].copy()
-        x[self._slow] = self._solved[k][1].collocation.x0[self._slow]
+        x = self._with_slow_states(natural.sections[-1][1], neighbour)
         result = self.solver.solve(p, x, natural.u_final, on_section=True, warmup_cycles=self.options.warm_start_cycles,
                                    fallback=False)
         if result.verdict != "cycle" or result.stable is not True:
             return None
         result.message += (f" (second attempt with the buffer-tank and heater states of the solved design at distance "
-                           f"{distance:.3g}, after: {failed.message})")
+                           f"{neighbour[1]:.3g}, after: {failed.message})")
         return result
 
 
