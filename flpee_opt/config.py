@@ -152,7 +152,29 @@ class Friction(Strict):
     # which laminar wall-friction law: 'steady' (Hagen-Poiseuille) or 'oscillatory' (the pipe's laminar
     # impedance at ``frequency``, the column's oscillation frequency: see physics.friction)
     wall_law: Literal["steady", "oscillatory"] = "steady"
+    # the oscillatory law's frequency: time-stepping (simulate, verify, calibrate) always uses this declared
+    # value; the periodic solve uses the cycle's own frequency 1/period with frequency_source 'cycle' (the
+    # declared value is then its starting point only) or the declared value with 'declared'
     frequency: Positive("frequency") | None = None
+    frequency_source: Literal["cycle", "declared"] = "cycle"
+    # dimensionless multiplier of the laminar wall law's shear (damping, and added mass of the oscillatory law)
+    wall_multiplier: NonNegative("dimensionless") = 1.0
+    # turbulent wall friction added to the laminar law: 'none', 'darcy' (the given darcy_factor, dp = f L/D
+    # rho u|u|/2) or 'blasius' (smooth pipe, f = 0.3164 Re^-1/4 on the instantaneous Reynolds number)
+    turbulent_wall_law: Literal["none", "darcy", "blasius"] = "none"
+    darcy_factor: Positive("dimensionless") | None = None
+    turbulent_multiplier: NonNegative("dimensionless") = 1.0
+
+    @model_validator(mode="after")
+    def _turbulent_wall_law(self) -> Friction:
+        if self.turbulent_wall_law == "darcy" and self.darcy_factor is None:
+            raise ValueError("turbulent_wall_law 'darcy' needs darcy_factor, the Darcy friction factor f_D of the "
+                             "pipes (e.g. 0.03; dp = f_D L/D rho u|u|/2)")
+        if self.darcy_factor is not None and self.turbulent_wall_law != "darcy":
+            raise ValueError(f"darcy_factor {self.darcy_factor:.6g} only applies to turbulent_wall_law 'darcy' "
+                             f"(got turbulent_wall_law {self.turbulent_wall_law!r}; allowed: 'none', 'darcy', "
+                             "'blasius')")
+        return self
 
 
 class Generator(Strict):
@@ -485,6 +507,14 @@ class EngineModel(Strict):
         if self.simulation.poincare.branch:
             return self.simulation.poincare.branch
         return self.columns[0].branches[0].name if self.columns else None
+
+
+def cycle_frequency_paths(model: EngineModel) -> list[str]:
+    """Parameter paths of the oscillatory wall law's frequency that the periodic solve replaces by the
+    cycle's own frequency 1/period (columns with ``wall_law: oscillatory`` and ``frequency_source: cycle``)."""
+    return [f"columns.{c.name}.friction.frequency" for c in model.columns
+            if c.friction.laminar_wall_friction and c.friction.wall_law == "oscillatory"
+            and c.friction.frequency_source == "cycle"]
 
 
 # --------------------------------------------------------------------------------------------------

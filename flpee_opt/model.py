@@ -33,7 +33,10 @@ from .physics.column import (
     pressure_force,
 )
 from .physics.friction import (
+    blasius_wall_coefficient,
+    blasius_wall_force,
     column_loss_force,
+    darcy_wall_damping,
     generator_force,
     laminar_damping,
     minor_loss_damping,
@@ -397,25 +400,35 @@ def build_engine(model: EngineModel) -> Engine:
         k_pieces.append((P[f"{prefix}.friction.minor_loss_k"], a1))
         m_eff = effective_mass(rho, pieces, a1)
         viscous = P[f"{prefix}.friction.viscous_coefficient"]
+        # wall friction of every branch and segment (physics.friction), each law times its multiplier
+        wall_k = P[f"{prefix}.friction.wall_multiplier"]
         if column.friction.laminar_wall_friction and column.friction.wall_law == "oscillatory":
+            # the declared frequency; the periodic solve replaces it by 1/period (config.cycle_frequency_paths)
             omega = 2 * math.pi * P[f"{prefix}.friction.frequency"]
             c_wall, m_wall = oscillatory_wall_friction(rho, mu, omega, pieces, a1)
-            viscous, m_eff = viscous + c_wall, m_eff + m_wall
+            viscous, m_eff = viscous + wall_k * c_wall, m_eff + wall_k * m_wall
         elif column.friction.laminar_wall_friction:
-            viscous = viscous + laminar_damping(mu, pieces, a1)
+            viscous = viscous + wall_k * laminar_damping(mu, pieces, a1)
         turbulent = P[f"{prefix}.friction.turbulent_coefficient"] + minor_loss_damping(rho, k_pieces, a1)
+        turb_k = P[f"{prefix}.friction.turbulent_multiplier"]
+        if column.friction.turbulent_wall_law == "darcy":
+            turbulent = turbulent + turb_k * darcy_wall_damping(rho, P[f"{prefix}.friction.darcy_factor"], pieces, a1)
+        f_blasius = 0.0
+        if column.friction.turbulent_wall_law == "blasius":
+            f_blasius = blasius_wall_force(vc, turb_k * blasius_wall_coefficient(rho, mu, pieces, a1),
+                                           P["smoothing.velocity_width"] / sharp)
         dry = P[f"{prefix}.friction.dry_force"]
         p1 = pressure[_chamber_of(model, b1.name)]
         p2 = pressure[_chamber_of(model, b2.name)]
         f_p = pressure_force(a1, p1, p2)
         f_g = gravity_force(rho, a1, a2, h1, h2, xc)
-        f_loss = column_loss_force(vc, dry, U[f"{column.name}.dry_direction"], viscous, turbulent)
+        f_loss = column_loss_force(vc, dry, U[f"{column.name}.dry_direction"], viscous, turbulent) + f_blasius
         f_gen = generator_force(vc, P[f"{prefix}.generator.damping"])
         stuck = U[f"{column.name}.stuck"]
         accel = column_acceleration(m_eff, f_p, f_g, f_loss, f_gen)
         dx[f"{column.name}.x"] = (1.0 - stuck) * vc
         dx[f"{column.name}.v"] = (1.0 - stuck) * accel
-        net_without_dry = f_p + f_g + column_loss_force(vc, 0.0, 0.0, viscous, turbulent) + f_gen
+        net_without_dry = f_p + f_g + column_loss_force(vc, 0.0, 0.0, viscous, turbulent) + f_blasius + f_gen
         outputs.append((Signal(f"{column.name}.F_drive", "N"), net_without_dry))
         p_gen = -f_gen * vc * (1.0 - stuck)
         p_fric = -f_loss * vc * (1.0 - stuck)

@@ -14,6 +14,10 @@ parameters (design variables).  Equations, with f the engine's right-hand side i
     g_end(X at the end of phase j) = 0  or  tau_j - tau_i = delay      phase ends (events)
     X_K = X_0                                              periodicity (all states)
 
+A column with the oscillatory wall law and ``friction.frequency_source: cycle`` sees the cycle's own frequency:
+its ``friction.frequency`` parameter is replaced by 1/period in the equations (``tied_idx``; the declared value
+is only the starting point, and what time-stepping uses).
+
 Without design variables the system is square: it is solved by damped Newton with the exact sparse
 Jacobian (assembled from the mapped per-point derivatives df/dx and the constant linear relations; each
 linear system condensed onto the interval-start states and durations, then SuperLU), and by IPOPT (zero
@@ -31,6 +35,7 @@ import casadi as ca
 import numpy as np
 import scipy.sparse as sps
 
+from ..config import cycle_frequency_paths
 from ..model import Engine
 from .floquet import CycleLinearisation
 from .newton import CondensedNewton
@@ -139,6 +144,14 @@ class CollocationProblem(CondensedNewton, CycleLinearisation):
         entries = [P[i] for i in range(npar)]
         for j, i in enumerate(free_idx):
             entries[i] = Z[j] * self.free_scale[j]
+        # the oscillatory wall law at the cycle's own frequency (friction.frequency_source 'cycle'): its
+        # frequency parameter is 1/period, the period being an unknown (theta); time-stepping keeps the declared one
+        self.tied_idx = [engine.param_index(path) for path in cycle_frequency_paths(engine.config)]
+        if set(self.tied_idx) & set(free_idx):
+            raise ValueError("a friction.frequency with frequency_source 'cycle' is 1/period in the periodic solve, "
+                             "not a design variable (use frequency_source 'declared' to vary it)")
+        for i in self.tied_idx:
+            entries[i] = 1.0 / (self.T_ref * ca.sum1(theta))
         p_used = ca.vertcat(*entries)
 
         U = np.concatenate([np.tile(schedule.modes[phase_of[k]][:, None], (1, degree)) for k in range(K)], axis=1)
@@ -305,7 +318,7 @@ class CollocationProblem(CondensedNewton, CycleLinearisation):
         newton_note = ""
         solved = None
         if square and method in ("auto", "newton"):
-            w, status, iterations, ok = self.solve_newton(p, w0)
+            w, status, iterations, ok = self._solve_newton_tied(p, w0)
             if ok or method == "newton":
                 solved = (w, status, iterations, ok, np.zeros(self.n_g), "newton", 0.0)
             else:
@@ -324,7 +337,7 @@ class CollocationProblem(CondensedNewton, CycleLinearisation):
         X, XC, theta, Z = (np.asarray(a) for a in self._unpack(w))
         durations = theta.ravel() * self.T_ref
         defect = float(np.max(np.abs(np.asarray(self._g_fn(w, p)).ravel())))
-        p_used = p.copy()
+        p_used = self.cycle_parameters(p, w)
         for j, i in enumerate(self.free_idx):
             p_used[i] = float(Z.ravel()[j]) * self.free_scale[j]
         # points in time order: interval start, then its collocation points
@@ -359,5 +372,34 @@ class CollocationProblem(CondensedNewton, CycleLinearisation):
             durations=durations, t=np.array(ts), x=np.array(xs), u=np.array(us), q=np.array(qs),
             x0=X[:, 0].copy(), max_defect=defect, p=p_used, w=w, lam_g=lam_g,
             mesh=dict(self.mesh), free_values={path: float(p_used[i]) for path, i in zip(self.free, self.free_idx)},
-            objective=objective_value, p_nlp=np.asarray(p, dtype=float).copy(),
+            objective=objective_value, p_nlp=self.cycle_parameters(p, w),
         )
+
+    def cycle_parameters(self, p: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """``p`` with the tied frequencies (``tied_idx``: frequency_source 'cycle') set to 1/period of ``w``."""
+        p = np.array(p, dtype=float)
+        if self.tied_idx:
+            n = self.nx * (self.K + 1 + self.K * self.degree)
+            period = self.T_ref * float(np.sum(np.asarray(w, dtype=float)[n:n + self.schedule.n_phases]))
+            p[self.tied_idx] = 1.0 / period
+        return p
+
+    def _solve_newton_tied(self, p: np.ndarray, w0: np.ndarray, tol: float = 1e-11, max_rounds: int = 20
+                           ) -> tuple[np.ndarray, str, int, bool]:
+        """Newton with the tied frequencies: Newton's Jacobian holds the parameters fixed, so the tie
+        (frequency = 1/period) is a fixed point around it: solve at the frequency of the current period,
+        update, repeat until the frequency changes by less than ``tol`` (relative).  It contracts by
+        |d ln T / d ln f| (the law's share of the period: ~1/Wo), a few rounds of one Newton step each."""
+        if not self.tied_idx:
+            return self.solve_newton(p, w0)
+        w, total = np.asarray(w0, dtype=float), 0
+        for _ in range(max_rounds):
+            p_k = self.cycle_parameters(p, w)
+            w, status, iterations, ok = self.solve_newton(p_k, w)
+            total += iterations
+            if not ok:
+                return w, status, total, False
+            change = np.max(np.abs(self.cycle_parameters(p, w)[self.tied_idx] / p_k[self.tied_idx] - 1.0))
+            if change < tol:
+                return w, status, total, True
+        return w, f"Newton_Cycle_Frequency_Not_Converged (change {change:.1e})", total, False

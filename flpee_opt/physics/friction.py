@@ -15,6 +15,16 @@ a Womersley number Wo = R sqrt(omega/nu) well above 1 (the shipped 40 mm rig at 
 Stokes layer of sqrt(2 nu/omega) ~ 0.65 mm), the laminar oscillatory-flow law of
 :func:`oscillatory_wall_friction`: a damping and an added mass from the pipe's impedance at the
 oscillation frequency.
+
+Turbulent wall friction (Darcy-Weisbach, dp_s = f_s (L_s/D_s) rho u_s|u_s| / 2 in every piece) is either a
+given Darcy factor f_D (:func:`darcy_wall_damping`, a quadratic coefficient like the minor losses) or the
+Blasius smooth-pipe correlation on the instantaneous Reynolds number of the oscillating flow
+(:func:`blasius_wall_force`, quasi-steady).  Both are added to the laminar law (``friction.wall_law``).
+
+Every wall law carries a dimensionless multiplier in the engine file (``friction.wall_multiplier`` for the
+laminar law, ``friction.turbulent_multiplier`` for the turbulent one, default 1): it scales the wall shear
+of the law, so that a multiplier calibrated on one rig carries over to another diameter or length
+(docs/friction.md).
 """
 
 from __future__ import annotations
@@ -58,6 +68,50 @@ def oscillatory_wall_friction(density, viscosity, omega, lengths_areas, referenc
         c_total += scale * omega * b / norm
         m_total += scale * (a / norm - 1.0)
     return c_total, m_total
+
+
+def darcy_wall_damping(density, darcy_factor, lengths_areas, reference_area):
+    """Turbulent wall friction at a given Darcy friction factor f_D: the quadratic coefficient (N s^2/m^2)
+
+        c_D = 0.5 rho A_ref sum_s f_D (L_s / D_s) (A_ref/A_s)^2,   D_s = sqrt(4 A_s / pi),
+
+    of F = -c_D v|v|, from the Darcy-Weisbach law dp_s = f_D (L_s/D_s) rho u_s|u_s|/2 in every piece (length
+    L_s m, area A_s m^2) moving at u_s = v A_ref/A_s, referred to A_ref by the power F v = sum dp_s A_s u_s:
+    the minor-loss form with K_s = f_D L_s / D_s.  The factor of a fully turbulent smooth pipe is
+    0.3164 Re^-1/4 (Blasius, 4e3 < Re < 1e5) or the Haaland / Colebrook value of a rough one (Moody chart);
+    constant f_D is the fully rough (Reynolds-independent) regime."""
+    total = 0.0
+    for length, area in lengths_areas:
+        diameter = (4.0 * area / math.pi) ** 0.5
+        total += darcy_factor * length / diameter * (reference_area / area) ** 2
+    return 0.5 * density * reference_area * total
+
+
+BLASIUS_COEFFICIENT = 0.3164  # f_D = 0.3164 Re^-1/4, smooth pipes, 4e3 < Re < 1e5 (Blasius 1913)
+
+
+def blasius_wall_coefficient(density, viscosity, lengths_areas, reference_area):
+    """The coefficient C_B (N (s/m)^1.75) of the Blasius wall friction F = -C_B |v|^0.75 v:
+
+        C_B = 0.5 rho A_ref sum_s 0.3164 (nu / D_s)^(1/4) (L_s / D_s) (A_ref/A_s)^1.75,   nu = mu / rho,
+
+    from dp_s = f_s (L_s/D_s) rho u_s|u_s|/2 with the smooth-pipe factor f_s = 0.3164 Re_s^-1/4 on the
+    instantaneous Reynolds number Re_s = |u_s| D_s / nu of every piece (Blasius 1913; e.g. White, Fluid
+    Mechanics, eq. 6.48), u_s = v A_ref/A_s, referred to A_ref by the power.  Quasi-steady: the correlation
+    of steady flow at the oscillation's instantaneous velocity; it holds for 4e3 < Re_s < 1e5 (near the flow
+    reversals Re_s is lower, where the force ~|v|^1.75 is small beside the laminar law that is added)."""
+    nu = viscosity / density
+    total = 0.0
+    for length, area in lengths_areas:
+        diameter = (4.0 * area / math.pi) ** 0.5
+        total += BLASIUS_COEFFICIENT * (nu / diameter) ** 0.25 * length / diameter * (reference_area / area) ** 1.75
+    return 0.5 * density * reference_area * total
+
+
+def blasius_wall_force(velocity, coefficient, width):
+    """F = -C_B |v|^0.75 v (N) with |v| ~ sqrt(v^2 + w^2) (``width`` w in m/s: the model's velocity
+    smoothing width) so that the Jacobian stays finite at v = 0 (the sharp law's second derivative is not)."""
+    return -coefficient * (velocity * velocity + width * width) ** 0.375 * velocity
 
 
 def minor_loss_damping(density, k_areas, reference_area):
