@@ -83,12 +83,14 @@ def _show(value: Any) -> str:
 
 
 def input_errors() -> tuple[type[BaseException], ...]:
-    """The exception types of the package that mean bad input (exit code 2): option, engine, unit, record and
-    study errors.  The optional packages are imported lazily so that this stays cheap."""
+    """The exception types of the package that mean bad input (exit code 2): option, engine, unit, record,
+    calibration-study, design-space and design-study errors (``DesignError``, whose subclass ``StudyFileError``
+    is a bad design-study file).  The optional packages are imported lazily so that this stays cheap."""
     from .config import ModelError
+    from .design.space import DesignError
     from .units import UnitError
 
-    kinds: list[type[BaseException]] = [InputError, ModelError, UnitError]
+    kinds: list[type[BaseException]] = [InputError, ModelError, UnitError, DesignError]
     try:
         from .calibration.records import RecordError
         from .calibration.study import StudyError

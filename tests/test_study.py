@@ -403,3 +403,215 @@ def test_a_trial_left_running_is_failed_and_retried_with_its_design(tmp_path):
     assert retry[0].values[0] == pytest.approx(CycleEvaluator(second.space.engine, second.space).evaluate(
         second.space.baseline).net_power_w, rel=1e-9)
     assert sum(t.state.name in ("COMPLETE", "PRUNED") for t in trials) == 3 and len(trials) == 4
+
+
+# --------------------------------------------------------------------------------------------------
+# bad design spaces, an edited study file, deprecated Optuna API
+# --------------------------------------------------------------------------------------------------
+def _flpee(*args: str) -> list[str]:
+    return [sys.executable, "-m", "flpee_opt.cli", *args]
+
+
+def test_a_bad_design_space_is_a_clean_cli_error(tmp_path):
+    """DesignError is bad input (exit code 2) wherever it is raised; `flpee study run` with reversed bounds
+    names the variable, in a subprocess without a traceback."""
+    from flpee_opt.cli import _report
+    from flpee_opt.cli_errors import input_errors
+    from flpee_opt.design import DesignError
+
+    assert DesignError in input_errors() and issubclass(StudyFileError, input_errors())
+    assert _report(DesignError("invalid design space:\n  - variables.x: bad")) == 2
+    variables = {**TINY["design"]["variables"], "diameter": {**TINY["design"]["variables"]["diameter"],
+                                                             "lower": "60 mm"}}
+    path = write_study(tmp_path, design={"variables": variables})
+    result = subprocess.run(_flpee("study", "run", str(path), "--out", str(tmp_path / "out")), check=False,
+                            capture_output=True, text=True, timeout=120)
+    text = result.stdout + result.stderr
+    assert result.returncode == 2, text
+    assert "variables.diameter" in result.stderr and "'60 mm' is above upper" in result.stderr, text
+    assert "Traceback" not in text
+
+
+def test_resuming_with_an_edited_study_file_is_a_clean_error(tmp_path):
+    """The design space is checked by the run (not first in each worker process), and a study in the storage
+    continued with other design variables is refused: exit code 2, the field named, no traceback."""
+    path = write_study(tmp_path)
+    out = tmp_path / "out"
+    Study(path, out).prepare()  # the study exists in the journal
+    variables = TINY["design"]["variables"]
+    bad = {**variables, "diameter": {**variables["diameter"], "paths": ["columns.main.branches.cold.diametre"]}}
+    other = {"diameter": variables["diameter"]}
+    for design, fragments in ((bad, ["variables.diameter.paths", "diametre"]),
+                              (other, ["other design variables", "another name"])):
+        write_study(tmp_path, design={"variables": design})
+        result = subprocess.run(_flpee("study", "run", str(path), "--out", str(out), "--jobs", "2"), check=False,
+                                capture_output=True, text=True, timeout=120)
+        text = result.stdout + result.stderr
+        assert result.returncode == 2, text
+        assert all(f in result.stderr for f in fragments) and "Traceback" not in text, text
+    assert len(_finished(out)) == 1  # nothing ran: the baseline is still waiting
+
+
+@pytest.mark.filterwarnings("error::FutureWarning")
+def test_no_deprecated_optuna_api_and_constraints_on_every_trial(tmp_path):
+    """With FutureWarning an error (Optuna 5 deprecates constraints_func and failed_trial_callback): every
+    sampler is built, an RDB storage (sqlite) opened with heartbeats, and a run of a feasible and an invalid
+    design; the constraints reach the sampler through Trial.set_constraint (Optuna >= 5): the design's values
+    on the COMPLETE trial, every constraint violated (1) on the PRUNED one, as a constraints_func gave before."""
+    import importlib.util
+
+    import optuna
+
+    from flpee_opt.design.study import make_sampler
+
+    path = write_study(tmp_path, n_trials=2, sampler={"name": "random", "seed": 1})
+    defn = load_study(path)
+    for name in ("tpe", "nsga2", "nsga3", "random", "qmc", "gp", "cmaes"):
+        if name in ("gp", "cmaes") and importlib.util.find_spec({"gp": "torch", "cmaes": "cmaes"}[name]) is None:
+            continue
+        defn.spec = defn.spec.model_copy(update={"sampler": defn.spec.sampler.model_copy(update={"name": name})})
+        make_sampler(defn, stream=3)
+    study = Study(path, tmp_path / "out", storage=f"sqlite:///{tmp_path / 'study.db'}")
+    study.prepare()
+    study.optuna_study().enqueue_trial(INVALID)
+    summary = study.run(jobs=1, echo=lambda s: None, progress=False)
+    assert summary["finished"] == 2
+    trials = study.optuna_study().get_trials(deepcopy=False)
+    names = ["min_clearance_m >= 0.005", "stable cycle"]
+    assert [t.state.name for t in trials] == ["COMPLETE", "PRUNED"]
+    if hasattr(optuna.trial.Trial, "set_constraint"):
+        assert list(trials[0].constraints) == names
+        assert trials[0].constraints["min_clearance_m >= 0.005"] == pytest.approx(
+            CLEARANCE - trials[0].user_attrs["metrics"]["min_clearance_m"])
+        assert trials[0].constraints["stable cycle"] == 0.0
+        assert trials[1].constraints == dict.fromkeys(names, 1.0)
+
+
+# --------------------------------------------------------------------------------------------------
+# the progress while a study runs
+# --------------------------------------------------------------------------------------------------
+def test_progress_view_counts_and_best_values(tiny_run):
+    """The figures of the progress display, polled from the storage, against trials.csv."""
+    from flpee_opt.design.study import ProgressView
+
+    rows = read_csv(tiny_run["out"] / "trials.csv")
+    feasible = [r for r in rows if r["feasible"] == "True"]
+    lines: list[str] = []
+    with ProgressView(Study(tiny_run["path"], tiny_run["out"]), echo=lines.append, terminal=False) as view:
+        stats = view.poll()
+    assert stats["done"] == 14 and stats["running"] == 0 and stats["feasible"] == len(feasible)
+    assert stats["best"] == {"net_power_w": max(float(r["net_power_w"]) for r in feasible),
+                             "efficiency": max(float(r["efficiency"]) for r in feasible)}
+    assert len(lines) == 1 and lines[0].startswith("tiny: 14/14 trials; ") and "ETA -" in lines[0]
+
+
+def test_progress_bar_in_a_terminal_with_two_workers(tmp_path):
+    """`flpee study run --jobs 2` on a pseudo-terminal: a rich progress bar (redrawn in place) with the count,
+    the feasible trials, the best value of each objective and the ETA; no line per trial."""
+    import pty
+
+    path = write_study(tmp_path, n_trials=6, sampler={"name": "random", "seed": 4})
+    master, slave = pty.openpty()
+    env = {**os.environ, "TERM": "xterm", "COLUMNS": "220"}
+    env.pop("FORCE_COLOR", None)
+    proc = subprocess.Popen(_flpee("study", "run", str(path), "--out", str(tmp_path / "out"), "--jobs", "2"),
+                            stdin=slave, stdout=slave, stderr=slave, env=env, close_fds=True)
+    os.close(slave)
+    chunks = []
+    while True:
+        try:
+            data = os.read(master, 65536)
+        except OSError:  # the terminal is closed when the process has ended
+            break
+        if not data:
+            break
+        chunks.append(data)
+    os.close(master)
+    assert proc.wait(timeout=120) == 0
+    text = b"".join(chunks).decode(errors="replace")
+    assert "\x1b[" in text and "\r" in text  # escape codes and redraws: a live display
+    assert "6/6" in text and "feasible" in text and "best net_power_w" in text and "efficiency" in text
+    assert "ETA" in text and " running" in text  # polled while the workers ran
+    assert "trial 3:" not in text
+    assert (tmp_path / "out" / "pareto.csv").is_file()
+
+
+# --------------------------------------------------------------------------------------------------
+# one run per journal file; a worker process that fails
+# --------------------------------------------------------------------------------------------------
+def test_a_second_run_on_the_same_journal_is_refused(tmp_path):
+    """While a run uses a journal file (its default OUT/journal.log), a run with another --out on the same
+    journal (--storage) is refused (exit code 2, naming the journal): it would fail the first run's running
+    trials as a killed run's.  The first run (stopped with SIGSTOP meanwhile) finishes with plain progress
+    lines in its log; afterwards the second command continues the finished study (nothing to run)."""
+    path = write_study(tmp_path, n_trials=6, sampler={"name": "random", "seed": 6})
+    first_out, journal = tmp_path / "a", tmp_path / "a" / "journal.log"
+    first = subprocess.Popen(_flpee("study", "run", str(path), "--out", str(first_out)), stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True, start_new_session=True)
+    second = _flpee("study", "run", str(path), "--out", str(tmp_path / "b"), "--storage", str(journal))
+    try:
+        deadline = time.time() + 60
+        while not journal.exists() and time.time() < deadline:
+            time.sleep(0.05)
+        assert journal.exists()
+        os.killpg(first.pid, signal.SIGSTOP)
+        try:
+            refused = subprocess.run(second, check=False, capture_output=True, text=True, timeout=120)
+        finally:
+            os.killpg(first.pid, signal.SIGCONT)
+        assert refused.returncode == 2, refused.stdout + refused.stderr
+        assert "--storage: the journal file" in refused.stderr and str(journal) in refused.stderr
+        assert "in use by another 'flpee study run'" in refused.stderr and "Traceback" not in refused.stderr
+        stdout, stderr = first.communicate(timeout=120)
+    finally:
+        if first.poll() is None:
+            os.killpg(first.pid, signal.SIGKILL)
+    assert first.returncode == 0, stdout + stderr
+    trials = _finished(first_out)
+    assert len(trials) == 6 and all(t.state.name in ("COMPLETE", "PRUNED") for t in trials)  # nothing failed
+    progress = [line for line in stdout.splitlines() if line.startswith("tiny: ")]
+    assert progress and progress[-1].startswith("tiny: 6/6 trials; ") and len(progress) <= 11
+    assert "\x1b[" not in stdout and "trial 3:" not in stdout  # plain lines, not one per trial
+    again = subprocess.run(second, check=False, capture_output=True, text=True, timeout=120)
+    assert again.returncode == 0 and "6 of 6 trials already finished" in again.stdout, again.stdout + again.stderr
+    assert len(read_csv(tmp_path / "b" / "trials.csv")) == 6 and len(_finished(first_out)) == 6
+
+
+def test_a_killed_worker_fails_the_run_naming_it(tmp_path):
+    """One of two worker processes killed (SIGKILL) during its trial: the other finishes, the report is written,
+    then the run fails (exit code 1) naming the worker, its pid and the signal; the same command continues:
+    the killed trial is failed and retried, the total exact."""
+    n_trials = 12
+    path = write_study(tmp_path, n_trials=n_trials, sampler={"name": "random", "seed": 8})
+    out = tmp_path / "out"
+    cmd = _flpee("study", "run", str(path), "--out", str(out), "--jobs", "2", "-q")
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    victim = None
+    try:
+        deadline = time.time() + 90
+        while victim is None and time.time() < deadline and proc.poll() is None:
+            time.sleep(0.05)
+            if (out / "journal.log").exists():
+                done = [t for t in _finished(out) if t.state.name in ("COMPLETE", "PRUNED")]
+                running = [t for t in _finished(out) if t.state.name == "RUNNING" and "pid" in t.user_attrs]
+                if len(done) >= 2 and running:
+                    victim = running[0].user_attrs["pid"]
+                    os.kill(victim, signal.SIGKILL)
+        assert victim is not None and victim != proc.pid
+        stdout, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 1, stdout + stderr
+    assert "failed: design study: worker process" in stderr and f"(pid {victim}) was killed by SIGKILL" in stderr
+    assert "rerun the same command" in stderr and "Traceback" not in stderr
+    rows = read_csv(out / "trials.csv")  # the report of the finished trials
+    # the worker's trial is left running (unless it was killed in the moment between two trials)
+    killed = [int(r["trial"]) for r in rows if r["state"] == "running"]
+    assert len(killed) <= 1 and len(rows) == n_trials
+    rerun = subprocess.run(cmd, check=False, capture_output=True, text=True, timeout=120)
+    assert rerun.returncode == 0, rerun.stdout + rerun.stderr
+    after = _finished(out)
+    assert sum(t.state.name in ("COMPLETE", "PRUNED") for t in after) == n_trials
+    for n in killed:
+        assert after[n].state.name == "FAIL" and [t.user_attrs.get("retry_of") for t in after].count(n) == 1

@@ -39,7 +39,9 @@ Storage: an Optuna ``JournalStorage`` with a ``JournalFileBackend`` at ``OUT/jou
 ``optuna-dashboard OUT/journal.log``), or any Optuna storage URL.  ``jobs`` worker processes share it;
 each takes a trial under a file lock only while the trials finished or running are fewer than
 ``n_trials``, so the total is exact.  Resume: the same command continues the study; trials left RUNNING by
-a killed run are marked FAIL and their parameters are enqueued again (the count does not include FAIL).
+a killed run are marked FAIL and their parameters are enqueued again (the count does not include FAIL); one
+run at a time per study folder and per journal file.  A worker process that fails makes the run fail
+(:class:`StudyWorkerError`).  Progress: :class:`ProgressView` (a rich bar on a terminal, plain lines otherwise).
 """
 
 from __future__ import annotations
@@ -50,14 +52,16 @@ import math
 import multiprocessing
 import os
 import signal
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, Self
 
 import typer
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError
 
+from ..cli_errors import SolverFailure
 from ..config import format_pydantic_errors, read_yaml_mapping
 from ..units import UnitError, to_si
 from .space import DesignError, DesignSpace, DesignSpaceSpec
@@ -528,6 +532,7 @@ class Study:
         from optuna.trial import TrialState
 
         self.out.mkdir(parents=True, exist_ok=True)
+        self.space  # noqa: B018 - a bad design space or engine is an error here, not in every worker process
         with self.storage_lock():
             return self._prepare(TrialState)
 
@@ -546,6 +551,7 @@ class Study:
                 storage.set_trial_state_values(t._trial_id, TrialState.FAIL)
                 _enqueue_retry(study, t)
                 retried.append(t.number)
+        self._check_same_study(study)
         if not study.user_attrs.get("created"):
             study.set_user_attr("created", time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
             study.set_user_attr("study_file", str(self.path.resolve()))
@@ -558,6 +564,23 @@ class Study:
                 study.enqueue_trial(self.space.baseline, user_attrs={"baseline": True})
         done = len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE, TrialState.PRUNED)))
         return {"retried": retried, "done": done}
+
+    def _check_same_study(self, study) -> None:
+        """A study continued from the storage must have the study file's design variables and objectives
+        (another study file with the same name, or an edited one, would mix two searches in one front)."""
+        stored_vars, stored_objs = study.user_attrs.get("variables"), study.user_attrs.get("objectives")
+        current_vars = {v.name: list(v.paths) for v in self.space.variables}
+        current_objs = [o.model_dump() for o in self.defn.spec.objectives]
+        problems = []
+        if stored_vars is not None and stored_vars != current_vars:
+            problems.append(f"design variables {stored_vars} (the file has {current_vars})")
+        if stored_objs is not None and stored_objs != current_objs:
+            problems.append(f"objectives {stored_objs} (the file has {current_objs})")
+        if problems:
+            where = self.storage_url or str(self.journal_path)
+            raise StudyFileError(f"{self.path}: the study {self.defn.name!r} in the storage {where!r} was created with "
+                                 f"other {' and '.join(problems)}; give the study another name: (or another --out "
+                                 "or --storage) to start a new one")
 
     def work(self, deadline: float | None = None, progress=None, max_new: int | None = None, worker: int = 0) -> int:
         """The worker loop of one process: take a trial while fewer than ``n_trials`` are finished or running,
@@ -594,8 +617,9 @@ class Study:
             for key, value in out.attrs.items():
                 trial.set_user_attr(key, _clean(value))
             trial.set_user_attr("constraints", out.constraints)
-            if out.state == "complete" and _HAS_SET_CONSTRAINT:
-                for key, value in zip(self.constraint_names, out.constraints, strict=True):
+            if _HAS_SET_CONSTRAINT:  # a design without figures violates every constraint (as constraints_func gave)
+                values = out.constraints if out.state == "complete" else [1.0] * len(self.constraint_names)
+                for key, value in zip(self.constraint_names, values, strict=True):
                     trial.set_constraint(key, value)
             if out.state == "complete":
                 study.tell(trial, out.values)
@@ -607,8 +631,15 @@ class Study:
         return ran
 
     def run(self, jobs: int = 1, echo=print, progress: bool = True) -> dict[str, Any]:
-        """Prepare, run ``jobs`` worker processes (in this process for 1), write the report."""
-        with _file_lock(self.out / ".run.lock", blocking=False, what=f"the study folder {str(self.out)!r}"):
+        """Prepare, run ``jobs`` worker processes (in this process for 1), write the report.
+
+        ``progress``: a progress bar (rich) while the study runs: trials finished / total, feasible trials, the
+        best feasible value of each objective, the ETA; polled from the storage by this process, so the same
+        with ``jobs`` worker processes; plain lines now and then instead when stdout is not a terminal
+        (:class:`ProgressView`).  A worker process that ends with a non-zero exit code (killed, an error) makes
+        the run fail with :class:`StudyWorkerError` (exit code 1) once the other workers have finished and the
+        report of the finished trials is written."""
+        with self._run_locks():
             info = self.prepare()
             if info["retried"]:
                 echo(f"resumed: trial(s) {info['retried']} of a killed run marked FAIL and enqueued again")
@@ -616,45 +647,220 @@ class Study:
                 echo(f"resumed: {info['done']} of {self.defn.spec.n_trials} trials already finished")
             deadline = time.time() + self.defn.timeout_s if self.defn.timeout_s else None
             t0 = time.time()
-            if jobs <= 1:
-                self.work(deadline, progress=self._progress(echo) if progress else None)
-            else:
-                ctx = multiprocessing.get_context("spawn")
-                procs = [ctx.Process(target=_worker_main, args=(str(self.path), str(self.out), self.storage_url,
-                                                                 deadline, progress, k), daemon=False)
-                         for k in range(jobs)]
-                for proc in procs:
-                    proc.start()
-                for proc in procs:
-                    proc.join()
-                bad = [proc.exitcode for proc in procs if proc.exitcode]
-                if bad:
-                    echo(f"warning: {len(bad)} worker process(es) ended with exit codes {bad}; rerun to continue")
+            failed: list[tuple[int, int | None, int]] = []
+            view = ProgressView(self, echo, deadline=deadline, jobs=jobs) if progress else None
+            with view if view is not None else contextlib.nullcontext():
+                if jobs <= 1:
+                    self.work(deadline, progress=(lambda number, out: view.update()) if view is not None else None)
+                else:
+                    from multiprocessing.connection import wait
+
+                    ctx = multiprocessing.get_context("spawn")
+                    procs = [ctx.Process(target=_worker_main, args=(str(self.path), str(self.out), self.storage_url,
+                                                                     deadline, False, k), daemon=False)
+                             for k in range(jobs)]
+                    for proc in procs:
+                        proc.start()
+                    while any(proc.is_alive() for proc in procs):
+                        wait([proc.sentinel for proc in procs if proc.is_alive()], timeout=POLL_S)
+                        if view is not None:
+                            view.update()
+                    for proc in procs:
+                        proc.join()
+                    failed = [(k, proc.pid, proc.exitcode) for k, proc in enumerate(procs) if proc.exitcode]
             summary = self.report(echo=echo)
             summary["run_wall_time_s"] = time.time() - t0
+            if failed:
+                raise StudyWorkerError(failed, jobs, summary)
             return summary
 
-    def _progress(self, echo):
-        best: dict[str, float] = {}
-        names = self.defn.objective_names
-        directions = self.defn.directions
-
-        def show(number: int, out: TrialOutcome) -> None:
-            if out.state == "complete" and out.attrs.get("feasible"):
-                for n, d, v in zip(names, directions, out.values, strict=True):
-                    if n not in best or (v > best[n] if d == "maximize" else v < best[n]):
-                        best[n] = v
-            text = ", ".join(f"{n} {v:.4g}" for n, v in zip(names, out.values or [], strict=False))
-            bests = ", ".join(f"{n} {v:.4g}" for n, v in best.items())
-            echo(f"[{os.getpid()}] trial {number}: {out.attrs['verdict']}{'; ' + text if text else ''}"
-                 f"  (best feasible so far: {bests or '-'})")
-        return show
+    @contextlib.contextmanager
+    def _run_locks(self):
+        """One run per study folder (``OUT/.run.lock``: its report files) and, for a journal storage, one run
+        per journal file (``.<journal name>.run.lock`` next to it, whatever ``--out`` is): a run fails every
+        trial left RUNNING in its journal as a killed run's, which holds only while no other run uses it."""
+        with contextlib.ExitStack() as stack:
+            stack.enter_context(_file_lock(self.out / ".run.lock", blocking=False,
+                                           what=f"the study folder {str(self.out)!r}"))
+            journal = journal_file(self.storage_url, self.out)
+            if journal is not None:
+                journal = journal.resolve()
+                stack.enter_context(_file_lock(
+                    journal.parent / f".{journal.name}.run.lock", blocking=False,
+                    what=f"the journal file {str(journal)!r}", field="--out" if self.storage_url is None else "--storage",
+                    hint="a journal file takes one 'flpee study run' at a time (a run takes every trial left RUNNING "
+                         "in it for a killed run's and fails it); use --jobs N for more workers on this machine, or a "
+                         "postgresql:// storage for runs on several machines"))
+            yield
 
     # ---- report ------------------------------------------------------------------------------------
     def report(self, echo=print) -> dict[str, Any]:
         from .study_report import write_report
 
         return write_report(self.storage(), self.out, name=self.defn.name, echo=echo)
+
+
+# --------------------------------------------------------------------------------------------------
+# progress while a study runs; a worker process that failed
+# --------------------------------------------------------------------------------------------------
+POLL_S = 1.0  #: how often the parent of the worker processes polls the storage for the progress
+
+
+def _interactive_stdout() -> bool:
+    try:
+        return sys.stdout.isatty() and os.environ.get("TERM", "") != "dumb"
+    except (AttributeError, ValueError):  # no real stdout (closed, replaced)
+        return False
+
+
+def _duration(seconds: float) -> str:
+    seconds = max(0.0, seconds)
+    if seconds < 60:
+        return f"{seconds:.0f} s"
+    if seconds < 3600:
+        return f"{int(seconds // 60)} min {int(seconds % 60):02d} s"
+    return f"{int(seconds // 3600)} h {int(seconds % 3600 // 60):02d} min"
+
+
+class ProgressView:
+    """The progress of a running study, polled from its storage (so the same with any number of worker
+    processes): trials finished / total, running, feasible, the best feasible value of each objective and the
+    ETA (from this run's rate; the timeout when it comes first).
+
+    A rich progress bar when stdout is an interactive terminal; otherwise (CI logs, pipes) a plain line when
+    the count has changed and ``plain_every_s`` have passed or another tenth of the total is done, and one at
+    the end.  Used as a context manager; :meth:`update` polls and shows."""
+
+    def __init__(self, study: Study, echo=print, deadline: float | None = None, jobs: int = 1,
+                 terminal: bool | None = None, plain_every_s: float = 30.0):
+        self.study, self.echo, self.deadline, self.jobs = study, echo, deadline, jobs
+        self.total = study.defn.spec.n_trials
+        self.terminal = _interactive_stdout() if terminal is None else terminal
+        self.plain_every_s = plain_every_s
+        self.stats: dict[str, Any] = {}
+        self.lines: list[str] = []  # the plain lines shown
+        self._optuna = None
+        self._bar = self._task = None
+        self._t0 = time.time()
+        self._done0: int | None = None
+        self._ref: tuple[float, int] | None = None
+        self._last_time, self._last_step, self._last_done = time.time(), -1, None
+
+    def poll(self) -> dict[str, Any]:
+        """Counts and best values from the storage."""
+        import optuna
+
+        if self._optuna is None:
+            self._optuna = optuna.load_study(study_name=self.study.defn.name, storage=self.study.storage())
+        trials = self._optuna.get_trials(deepcopy=False)
+        names, directions = self.study.defn.objective_names, self.study.defn.directions
+        done = running = feasible = 0
+        best: dict[str, float] = {}
+        for t in trials:
+            state = t.state.name
+            if state == "RUNNING":
+                running += 1
+            if state not in ("COMPLETE", "PRUNED"):
+                continue
+            done += 1
+            if state == "COMPLETE" and t.user_attrs.get("feasible") and t.values is not None:
+                feasible += 1
+                for n, d, v in zip(names, directions, t.values, strict=True):
+                    if n not in best or (v > best[n] if d == "maximize" else v < best[n]):
+                        best[n] = v
+        now = time.time()
+        if self._done0 is None:
+            self._done0, self._t0 = done, now
+        elif self._ref is None and done > self._done0:
+            self._ref = (now, done)  # the first trial(s) of this run: the rate from here (not the start-up)
+        if self._ref is not None and done > self._ref[1]:
+            rate = (done - self._ref[1]) / (now - self._ref[0])
+        else:
+            rate = (done - self._done0) / (now - self._t0) if now > self._t0 else 0.0
+        remaining = max(0, self.total - done)
+        eta = remaining / rate if rate > 0 else None
+        self.stats = {"done": done, "running": running, "feasible": feasible, "best": best, "eta_s": eta,
+                      "timeout_in_s": None if self.deadline is None else self.deadline - now}
+        return self.stats
+
+    def text(self) -> str:
+        """feasible, best values and ETA in one line (without the count)."""
+        s = self.stats
+        best = ", ".join(f"{n} {v:.4g}" for n, v in s["best"].items()) or "-"
+        eta = "-" if s["done"] >= self.total else "?" if s["eta_s"] is None else _duration(s["eta_s"])
+        left = s["timeout_in_s"]
+        timeout = (f" (timeout in {_duration(left)})" if left is not None and s["done"] < self.total
+                   and (s["eta_s"] is None or s["eta_s"] > left) else "")
+        running = f", {s['running']} running" if s["running"] else ""
+        return f"{s['feasible']} feasible{running}; best {best}; ETA {eta}{timeout}"
+
+    def __enter__(self) -> Self:
+        self.poll()
+        if self.terminal:
+            from rich.console import Console
+            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+            self._bar = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                                 TextColumn("trials; {task.fields[info]}"), TimeElapsedColumn(),
+                                 console=Console(file=sys.stdout), refresh_per_second=2)
+            self._task = self._bar.add_task(self.study.defn.name, total=self.total, completed=self.stats["done"],
+                                            info=self.text())
+            self._bar.start()
+        else:
+            self._last_step = self.stats["done"] * 10 // self.total
+            self._last_done = self.stats["done"]
+        return self
+
+    def update(self, final: bool = False) -> None:
+        try:
+            self.poll()
+        except Exception:  # noqa: BLE001 - the display must never stop the run (a storage hiccup: next poll)
+            if not final:
+                return
+        s = self.stats
+        if self._bar is not None:
+            self._bar.update(self._task, completed=s["done"], info=self.text())
+            return
+        now, step = time.time(), s["done"] * 10 // self.total
+        changed = s["done"] != self._last_done
+        if (changed and (now - self._last_time >= self.plain_every_s or step > self._last_step)) or (
+                final and (changed or not self.lines)):
+            line = f"{self.study.defn.name}: {s['done']}/{self.total} trials; {self.text()}"
+            self.echo(line)
+            self.lines.append(line)
+            self._last_time, self._last_step, self._last_done = now, step, s["done"]
+
+    def __exit__(self, *exc) -> bool:
+        try:
+            self.update(final=True)
+        finally:
+            if self._bar is not None:
+                self._bar.stop()
+        return False
+
+
+def _exit_text(code: int) -> str:
+    if code < 0:
+        try:
+            name = signal.Signals(-code).name
+        except ValueError:
+            name = f"signal {-code}"
+        return f"was killed by {name} (exit code {code})"
+    return f"ended with exit code {code}" + (" (its error is printed above)" if code == 1 else "")
+
+
+class StudyWorkerError(SolverFailure):
+    """A worker process of a study run ended with a non-zero exit code (exit code 1 of ``flpee study run``).
+    ``failed``: (worker index from 0, pid, exit code) for each; ``summary``: the report of the finished trials."""
+
+    def __init__(self, failed: list[tuple[int, int | None, int]], jobs: int, summary: dict[str, Any] | None = None):
+        self.failed, self.summary = failed, summary
+        parts = [f"worker process {k + 1} of {jobs} (pid {pid}) {_exit_text(code)}" for k, pid, code in failed]
+        counts = (f"; {summary['finished']} of {summary['n_trials']} trials finished, the report is written for "
+                  "them" if summary else "")
+        super().__init__("design study: " + "; ".join(parts) + counts,
+                         hint="rerun the same command to continue: finished trials are kept, a trial the worker "
+                              "left running is failed and its design evaluated again")
 
 
 def _worker_main(path: str, out: str, storage: str | None, deadline: float | None, progress: bool,
@@ -665,8 +871,7 @@ def _worker_main(path: str, out: str, storage: str | None, deadline: float | Non
 
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
     study = Study(path, out, storage)
-    study.work(deadline, progress=study._progress(lambda s: print(s, flush=True)) if progress else None,
-               worker=worker)
+    study.work(deadline, worker=worker)  # the parent polls the storage for the progress (``progress`` is unused)
 
 
 def _enqueue_retry(study, trial) -> None:
@@ -682,7 +887,10 @@ def _retry_stale(study, trial) -> None:
 def _fail_stale(study) -> None:
     import warnings
 
-    from optuna.storages._heartbeat import fail_stale_trials
+    try:
+        from optuna.storages import fail_stale_trials  # public since optuna 2.9 (experimental)
+    except ImportError:  # pragma: no cover - older optuna
+        from optuna.storages._heartbeat import fail_stale_trials
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # experimental API warning
@@ -701,14 +909,24 @@ def _heartbeat(trial, study):
 HEARTBEAT_INTERVAL_S, GRACE_PERIOD_S = 5, 20
 
 
+def journal_file(url: str | None, out: Path) -> Path | None:
+    """The journal file of a storage (``OUT/journal.log`` by default, ``PATH.log``, ``journal:PATH``), or None
+    for an RDB URL."""
+    if url is None:
+        return Path(out) / JOURNAL
+    if url.startswith("journal:") or url.endswith(".log"):
+        return Path(url.removeprefix("journal:"))
+    return None
+
+
 def open_storage(url: str | None, out: Path):
     """The Optuna storage: the journal file in ``out`` by default, else an Optuna storage URL (RDB URLs with
     heartbeats); an unreachable or unknown URL is a :class:`StudyFileError` naming it."""
     import optuna
     from optuna.storages.journal import JournalFileBackend, JournalStorage
 
-    if url is None or url.startswith("journal:") or url.endswith(".log"):
-        file = out / JOURNAL if url is None else Path(url.removeprefix("journal:"))
+    file = journal_file(url, out)
+    if file is not None:
         file.parent.mkdir(parents=True, exist_ok=True)
         return JournalStorage(JournalFileBackend(str(file)))
     try:
@@ -733,13 +951,14 @@ def open_storage(url: str | None, out: Path):
 
 
 @contextlib.contextmanager
-def _file_lock(path: Path, blocking: bool = True, what: str = ""):
+def _file_lock(path: Path, blocking: bool = True, what: str = "", field: str = "--out", hint: str = ""):
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "a+") as fh:
         try:
             fcntl.flock(fh, fcntl.LOCK_EX | (0 if blocking else fcntl.LOCK_NB))
         except BlockingIOError:
-            raise StudyFileError(f"--out: {what} is in use by another 'flpee study run' (lock {str(path)!r})") from None
+            raise StudyFileError(f"{field}: {what} is in use by another 'flpee study run' (lock {str(path)!r})"
+                                 + (f"; {hint}" if hint else "")) from None
         try:
             yield
         finally:
@@ -758,9 +977,9 @@ def load_trials(storage, name: str | None = None):
     return optuna.load_study(study_name=name, storage=storage)
 
 
-__all__ = ["METRICS", "SAMPLERS", "ConstraintSpec", "ObjectiveSpec", "SamplerSpec", "Study", "StudyDefinition",
-           "StudyFileError", "StudySpec", "TrialOutcome", "build_space", "load_study", "metric_value",
-           "open_storage"]
+__all__ = ["METRICS", "SAMPLERS", "ConstraintSpec", "ObjectiveSpec", "ProgressView", "SamplerSpec", "Study",
+           "StudyDefinition", "StudyFileError", "StudySpec", "StudyWorkerError", "TrialOutcome", "build_space",
+           "journal_file", "load_study", "metric_value", "open_storage"]
 
 
 # --------------------------------------------------------------------------------------------------
@@ -846,7 +1065,8 @@ def register(app) -> None:
             jobs: Annotated[int, typer.Option(help="Worker processes")] = 1,
             storage: Annotated[str | None, typer.Option(help="Optuna storage URL (default: the journal file "
                                                              "OUT/journal.log)")] = None,
-            quiet: Annotated[bool, typer.Option("--quiet", "-q")] = False) -> None:
+            quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar (nor progress lines when "
+                                                                      "stdout is not a terminal)")] = False) -> None:
         """Run (or continue) a design study: every trial through the cycle evaluator; the report at the end."""
         try:
             code = study_run_command(study, out, jobs, storage, quiet, typer.echo)
@@ -861,7 +1081,7 @@ def register(app) -> None:
                out: Annotated[Path | None, typer.Option(help="Local folder (lock, report; default "
                                                            "results/<study name>)")] = None,
                jobs: Annotated[int, typer.Option(help="Worker processes")] = 1,
-               quiet: Annotated[bool, typer.Option("--quiet", "-q")] = False) -> None:
+               quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar")] = False) -> None:
         """Add workers to a study in a shared storage (from this or another machine): the same as
         'flpee study run STUDY --storage URL'."""
         if storage is None:
