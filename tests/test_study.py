@@ -615,3 +615,32 @@ def test_a_killed_worker_fails_the_run_naming_it(tmp_path):
     assert sum(t.state.name in ("COMPLETE", "PRUNED") for t in after) == n_trials
     for n in killed:
         assert after[n].state.name == "FAIL" and [t.user_attrs.get("retry_of") for t in after].count(n) == 1
+
+
+def test_a_worker_that_cannot_start_fails_the_run_with_its_error(tmp_path):
+    """The study file broken while the run starts (the run process stopped with SIGSTOP once it has opened its
+    journal, before its workers read the file): each worker prints its error (no traceback) and exits with
+    code 2; the run fails with exit code 1 naming both workers and their exit codes."""
+    path = write_study(tmp_path, n_trials=4, sampler={"name": "random", "seed": 9})
+    out = tmp_path / "out"
+    proc = subprocess.Popen(_flpee("study", "run", str(path), "--out", str(out), "--jobs", "2"),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        deadline = time.time() + 60
+        while not (out / "journal.log").exists() and time.time() < deadline:
+            time.sleep(0.02)
+        os.killpg(proc.pid, signal.SIGSTOP)
+        variables = TINY["design"]["variables"]
+        write_study(tmp_path, design={"variables": {**variables, "diameter": {
+            **variables["diameter"], "paths": ["columns.main.branches.cold.diametre"]}}})
+        os.killpg(proc.pid, signal.SIGCONT)
+        stdout, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 1, stdout + stderr
+    for k in (1, 2):
+        assert f"error: worker process {k}: " in stderr and f"worker process {k} of 2 (pid " in stderr
+    assert stderr.count("ended with exit code 2 (its error is printed above)") == 2
+    assert "diametre" in stderr and "Traceback" not in stderr + stdout
+    assert (out / "trials.csv").is_file()  # the report (of no trial) is written all the same

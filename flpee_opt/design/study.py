@@ -846,7 +846,7 @@ def _exit_text(code: int) -> str:
         except ValueError:
             name = f"signal {-code}"
         return f"was killed by {name} (exit code {code})"
-    return f"ended with exit code {code}" + (" (its error is printed above)" if code == 1 else "")
+    return f"ended with exit code {code} (its error is printed above)"
 
 
 class StudyWorkerError(SolverFailure):
@@ -870,8 +870,12 @@ def _worker_main(path: str, out: str, storage: str | None, deadline: float | Non
         import ctypes
 
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-    study = Study(path, out, storage)
-    study.work(deadline, worker=worker)  # the parent polls the storage for the progress (``progress`` is unused)
+    try:
+        study = Study(path, out, storage)
+        study.work(deadline, worker=worker)  # the parent polls the storage for the progress (``progress`` unused)
+    except DesignError as exc:  # e.g. the study file edited while the run starts: a message, not a traceback
+        print(f"error: worker process {worker + 1}: {exc}", file=sys.stderr, flush=True)
+        sys.exit(2)
 
 
 def _enqueue_retry(study, trial) -> None:
