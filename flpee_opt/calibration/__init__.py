@@ -4,7 +4,9 @@ experimental records, by least squares (see docs/calibration.md).
 * :mod:`.records`     - record files (CSV + YAML metadata), validation, non-destructive preprocessing
 * :mod:`.synthetic`   - records generated from the model with known truth, noise, offset, jitter, float artefact
 * :mod:`.measurement` - the measurement model (offset, float artefact of a lidar on a float)
-* :mod:`.estimator`   - multiple-shooting least squares (CasADi + IPOPT), exact-model refinement, statistics
+* :mod:`.estimator`   - the fit's stages (:class:`Estimator`, :func:`fit`), built on
+  :mod:`.problem` (what to fit, checked), :mod:`.layout` (the unknowns), :mod:`.shooting` (the multiple-shooting
+  NLP, IPOPT), :mod:`.initial` (initial guess), :mod:`.exact` (exact-model refinement), :mod:`.statistics`
 * :mod:`.study`       - study files and the result folder (``flpee calibrate``)
 * :mod:`.plots`       - measured (solid) against model (dashed), with residuals
 """
