@@ -25,7 +25,10 @@ Study file (paths relative to the study file; numbers may carry units)::
 
 Result folder: ``calibration.json`` (estimates, standard errors, correlation, residual statistics, solver,
 warnings), ``calibrated.yaml`` (an overlay of the fitted shared parameters for ``flpee simulate --params``;
-written only when the parameters are identifiable), ``fit_<record>.png`` (measured solid, model dashed,
+written only when the parameters are identifiable), ``model_resolved.yaml`` (every parameter with its SI value
+and unit at the fitted shared parameters, the study's ``set`` applied, and the engine's structure:
+``results.write_common``, as ``flpee pss`` writes it; per-record parameters keep the engine's value there, their
+estimates are in ``calibration.json``), ``run.json``, ``fit_<record>.png`` (measured solid, model dashed,
 residuals) and ``fit_<record>.csv``.
 """
 
@@ -254,14 +257,15 @@ def write_results(out: Path, study: StudyModel, problem: dict[str, Any], result:
                   summary: dict[str, Any]) -> None:
     import pandas as pd
 
-    from ..results import prepare_dir, run_metadata, write_json
+    from ..results import prepare_dir, write_common, write_json
     from .plots import plot_record_fit
 
     out = prepare_dir(out)
-    # command, versions and date, as every result folder of the toolkit carries them
-    write_json(out / "run.json", run_metadata(extra={"study": study.name, "engine": str(problem["engine"]),
-                                                    "solver": summary.get("solver")}))
-    files = ["calibration.json", "run.json"]
+    # the engine at the fitted shared parameters, and command, versions and date, as every result folder of the
+    # toolkit carries them
+    write_common(out, result.engine, result.parameter_vector(),
+                 {"study": study.name, "engine": str(problem["engine"]), "solver": summary.get("solver")})
+    files = ["calibration.json", "model_resolved.yaml", "run.json"]
     overlay = out / "calibrated.yaml"
     if result.identifiable:
         overlay.write_text(overlay_text(study, result, problem["units"]))
