@@ -230,24 +230,67 @@ def test_engine_file_checks_of_the_turbulent_law():
 
 
 # ---- the frequency of the oscillatory law in the periodic solve ------------------------------------------------
-def test_periodic_solve_uses_the_cycle_frequency():
+U_ENGINE = Path(__file__).resolve().parents[1] / "models" / "u_engine.yaml"
+U_LAW = ["columns.main.friction.wall_law=oscillatory", "columns.main.friction.frequency=3 Hz"]
+
+
+@pytest.fixture(scope="module")
+def tied_cycle():
+    """The U-engine's cycle with the oscillatory law at the cycle's frequency (frequency_source 'cycle')."""
+    from flpee_opt.model import build_engine
+    from flpee_opt.periodic.pss import periodic_steady_state
+
+    result = periodic_steady_state(build_engine(load_model(U_ENGINE, U_LAW)))
+    assert result.verdict == "cycle", result.message
+    return result
+
+
+def test_periodic_solve_uses_the_cycle_frequency(tied_cycle):
     """frequency_source 'cycle': the law's frequency is 1/period of the solved cycle (not the declared 3 Hz),
     and the cycle is the one of the declared law at that frequency (a fixed point: the same period to 1e-9),
     by Newton (the tie as a fixed point around it) and by IPOPT (the tie in the equations) alike."""
     from flpee_opt.model import build_engine
     from flpee_opt.periodic.pss import periodic_steady_state
 
-    engine_file = Path(__file__).resolve().parents[1] / "models" / "u_engine.yaml"
-    law = ["columns.main.friction.wall_law=oscillatory", "columns.main.friction.frequency=3 Hz"]
-    tied = periodic_steady_state(build_engine(load_model(engine_file, law)))
-    assert tied.verdict == "cycle", tied.message
-    sol, i = tied.collocation, tied.engine.param_index("columns.main.friction.frequency")
+    sol, i = tied_cycle.collocation, tied_cycle.engine.param_index("columns.main.friction.frequency")
     assert sol.p[i] == pytest.approx(1.0 / sol.period, rel=1e-10) and abs(sol.p[i] - 3.0) > 1.0
     assert sol.p_nlp[i] == sol.p[i]
-    declared = periodic_steady_state(build_engine(load_model(engine_file, law + [
+    declared = periodic_steady_state(build_engine(load_model(U_ENGINE, U_LAW + [
         "columns.main.friction.frequency_source=declared", f"columns.main.friction.frequency={1.0 / sol.period!r}"])))
     assert declared.verdict == "cycle", declared.message
     assert declared.collocation.period == pytest.approx(sol.period, rel=1e-9)
-    assert declared.summary()["net_power_w"] == pytest.approx(tied.summary()["net_power_w"], rel=1e-8)
-    again = tied.problem.solve(tied.p, sol.w * (1 + 1e-4), method="ipopt")
+    assert declared.summary()["net_power_w"] == pytest.approx(tied_cycle.summary()["net_power_w"], rel=1e-8)
+    again = tied_cycle.problem.solve(tied_cycle.p, sol.w * (1 + 1e-4), method="ipopt")
     assert again.success and again.period == pytest.approx(sol.period, rel=1e-8)
+
+
+def test_sensitivities_carry_the_frequency_tie(tied_cycle):
+    """d(period)/dp and d(net power)/dp of the tied cycle against central differences of warm re-solves
+    (each re-solve ties the frequency again); the tie's own derivative matters (0.5 % of dT/dp here)."""
+    import casadi as ca
+
+    from flpee_opt.periodic.sensitivity import _function, cycle_sensitivities
+
+    problem, sol, engine = tied_cycle.problem, tied_cycle.collocation, tied_cycle.engine
+    sens = cycle_sensitivities(problem, sol)
+    rates = [s.name for s in engine.rate_signals]
+
+    def figures(s) -> tuple[float, float]:
+        work = s.q[-1][rates.index("pneumatic_work")] + s.q[-1][rates.index("generator_work")]
+        return s.period, work / s.period
+
+    for path in ("liquid.density", "columns.main.segments.bend.length"):
+        i = engine.param_index(path)
+        h = 1e-4 * tied_cycle.p[i]
+        (t_plus, p_plus), (t_minus, p_minus) = (figures(problem.solve(tied_cycle.p + sign * h * np.eye(len(sol.p))[i],
+                                                                      sol.w)) for sign in (1, -1))
+        k = sens.parameters.index(path)
+        assert sens.derivatives["period_s"][k] == pytest.approx((t_plus - t_minus) / (2 * h), rel=1e-5)
+        assert sens.derivatives["net_power_w"][k] == pytest.approx((p_plus - p_minus) / (2 * h), rel=1e-4)
+    # without the tie's derivative (Newton's Jacobian alone) the period's derivative is off by d ln T / d ln f
+    w, p = np.asarray(sol.w), np.asarray(sol.p_nlp)
+    _, m_w, m_p, g_p = (np.asarray(ca.DM(a)) for a in _function(problem)(w, p))
+    _, data = problem._evaluate(w, p)
+    k = engine.param_index("liquid.density")
+    frozen = (m_p + m_w @ problem._solve_jacobian(data, -g_p))[1, k]
+    assert abs(frozen / sens.derivatives["period_s"][k] - 1) > 1e-3

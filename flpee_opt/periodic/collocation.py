@@ -232,6 +232,8 @@ class CollocationProblem(CondensedNewton, CycleLinearisation):
         self._sym = {"w": w, "P": P, "g": g, "q_cycle": q_cycle, "period": period}
         self._sensitivity_fn: ca.Function | None = None
         self._newton_setup(engine, S, A0, A1, D1, D[0], g_end, w, P)
+        # dg/dtheta with the tie (frequency = 1/period) for the sensitivities (``solve_tied``)
+        self._g_theta = ca.Function("g_theta", [w, P], [ca.jacobian(g, theta)]) if self.tied_idx else None
 
         # bounds: durations non-negative, masses and temperatures positive, free parameters in range
         lbx = -np.inf * np.ones(self.n_w)
@@ -383,6 +385,28 @@ class CollocationProblem(CondensedNewton, CycleLinearisation):
             period = self.T_ref * float(np.sum(np.asarray(w, dtype=float)[n:n + self.schedule.n_phases]))
             p[self.tied_idx] = 1.0 / period
         return p
+
+    def solve_tied(self, data: np.ndarray, rhs: np.ndarray, w: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """Solve dg/dw x = rhs with the tie's derivative: Newton's Jacobian (nonzeros ``data``) holds the
+        parameters, so with tied frequencies the exact dg/dw is J + u v^T, v = d(1/T)/dw (-T_ref/T^2 on every
+        theta), u = dg/d(frequency) (the sum over the tied columns, which all equal 1/T): Sherman-Morrison on
+        two solves with J.  Without tied frequencies it is ``_solve_jacobian``.  The sensitivities need it
+        (``sensitivity.cycle_sensitivities``); Floquet multipliers keep J (the frequency held at 1/T, as in
+        time-stepping with that declared frequency)."""
+        y = self._solve_jacobian(data, rhs)
+        if not self.tied_idx:
+            return y
+        w = np.asarray(w, dtype=float)
+        n = self.nx * (self.K + 1 + self.K * self.degree)
+        cols = n + np.arange(self.schedule.n_phases)
+        period = self.T_ref * float(np.sum(w[cols]))
+        v0 = -self.T_ref / period**2
+        full = np.asarray(ca.DM(self._g_theta(w, p)))
+        u = (full[:, 0] - self._csc(data)[:, cols[0]].toarray().ravel()) / v0
+        v = np.zeros(self.n_w)
+        v[cols] = v0
+        z = self._solve_jacobian(data, u)
+        return y - np.outer(z, v @ y) / (1.0 + v @ z) if y.ndim == 2 else y - z * (v @ y) / (1.0 + v @ z)
 
     def _solve_newton_tied(self, p: np.ndarray, w0: np.ndarray, tol: float = 1e-11, max_rounds: int = 20
                            ) -> tuple[np.ndarray, str, int, bool]:

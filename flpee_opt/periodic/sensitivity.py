@@ -94,7 +94,7 @@ def cycle_sensitivities(problem: CollocationProblem, sol: CollocationSolution) -
     m, m_w, m_p, g_p = (np.asarray(ca.DM(a)) for a in _function(problem)(w, p))
     m = m.ravel()
     _, data = problem._evaluate(w, p)
-    dw_dp = problem._solve_jacobian(data, -g_p)  # (n_w, n_p)
+    dw_dp = problem.solve_tied(data, -g_p, w, p)  # (n_w, n_p); with the frequency tie's derivative
     dm_dp = m_p + m_w @ dw_dp  # rows: W, T, Q_c...
     work, period = m[0], m[1]
     ambient = engine.param_value("ambient.temperature", p)
