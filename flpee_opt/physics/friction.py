@@ -1,12 +1,13 @@
 """Losses of a liquid column, as a force on the column referred to the velocity v of its first branch.
 
-    F_loss = -( F_dry * s  +  c_visc v  +  c_turb v |v| )
+    F_loss = -( F_dry * s  +  c_visc v  +  c_turb v |v|  [+ C_B |v|^0.75 v] )
 
 * dry (Coulomb) friction F_dry (N), with s the direction of sliding (+1/-1, or a smoothed sign(v));
 * viscous friction c_visc (N s/m) = the given coefficient + laminar wall friction of the liquid,
   8 pi mu sum_s L_s (A_ref/A_s)^2  (Hagen-Poiseuille, dp = 32 mu L u / D^2, referred to A_ref);
 * turbulent friction c_turb (N s^2/m^2) = the given coefficient + minor losses
-  0.5 rho A_ref sum_s K_s (A_ref/A_s)^2  (dp = K rho u^2 / 2 in a segment of area A_s).
+  0.5 rho A_ref sum_s K_s (A_ref/A_s)^2  (dp = K rho u^2 / 2 in a segment of area A_s)
+  [+ turbulent wall friction at a given Darcy factor, or the Blasius term C_B |v|^0.75 v: below].
 
 The referral to A_ref keeps the dissipated power: F v_ref = sum_s dp_s A_s u_s.
 
