@@ -294,3 +294,23 @@ def test_sensitivities_carry_the_frequency_tie(tied_cycle):
     k = engine.param_index("liquid.density")
     frozen = (m_p + m_w @ problem._solve_jacobian(data, -g_p))[1, k]
     assert abs(frozen / sens.derivatives["period_s"][k] - 1) > 1e-3
+
+
+@pytest.mark.parametrize("sets", [
+    {"columns.u.friction.turbulent_wall_law": "blasius", "columns.u.friction.laminar_wall_friction": True},
+    {"columns.u.friction.turbulent_wall_law": "darcy", "columns.u.friction.darcy_factor": 0.03,
+     "columns.u.friction.turbulent_multiplier": 1.5, "columns.u.friction.wall_multiplier": 2.0},
+], ids=["oscillatory+blasius", "oscillatory+darcy, multipliers"])
+def test_mechanical_energy_lost_is_the_friction_work(sets):
+    """E(0) - E(t) of the open column (kinetic with the wall law's added mass, gravity) equals the integrated
+    friction power (a bookkeeping state): the new forces are all counted, with their multipliers."""
+    from flpee_opt.simulate import Simulator
+
+    cfg, engine = _open_u(sets)
+    result = Simulator(engine).run(t_end=4.0)
+    energy = np.array([float(engine.energy(x, result.p)) for x in result.x])
+    q = result.q[:, [s.name for s in engine.rate_signals].index("friction_work")]
+    head = result.q[:, [s.name for s in engine.rate_signals].index("ambient_head_work")]
+    lost = energy[0] - energy  # gravity energy measured from the rest level: E(0) is the release's
+    assert q[-1] > 0.3 * energy[0]  # the friction takes a real share in 4 s
+    assert np.max(np.abs(lost - q + head)) < 1e-6 * energy[0]  # (measured 1e-8)
