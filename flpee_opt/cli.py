@@ -759,6 +759,10 @@ from .design.study import register as _register_study
 
 _register_study(app)  # flpee study run STUDY.yaml [--out DIR] [--jobs N] [--storage URL]; flpee study report DIR
 
+from .design.optimize_report import register as _register_optimize
+
+_register_optimize(app)  # flpee optimize STUDY.yaml [--out DIR] [--starts N] [--verify]
+
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(app())

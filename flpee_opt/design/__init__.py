@@ -4,6 +4,9 @@
   its YAML schema :class:`DesignSpaceSpec`, shared by the design study files
 * :mod:`.evaluator` - :class:`CycleEvaluator` (one design in, :class:`CycleMetrics` out; solvers and solved
   cycles kept across calls)
+* :mod:`.figures`   - cycle metrics with exact derivatives in the design variables (implicit-function theorem)
+* :mod:`.optimize`  - gradient design optimisation (:func:`optimize`, ``flpee optimize``); its result folder in
+  :mod:`.optimize_report`
 * :mod:`.study`     - design studies from YAML study files with Optuna (:class:`Study`, ``flpee study``); the
   report in :mod:`.study_report`
 """
@@ -19,8 +22,17 @@ from .space import (
                     load_design_spec,
                     space_from_file,
 )
+from .optimize import (
+                       Constraint,
+                       DesignOptimizer,
+                       OptimizationResult,
+                       OptimizerOptions,
+                       load_optimization,
+                       optimize,
+)
 from .study import Study, StudyFileError, StudySpec, load_study
 
-__all__ = ["VERDICTS", "CycleEvaluator", "CycleMetrics", "DesignCheck", "DesignError", "DesignSpace",
+__all__ = ["VERDICTS", "Constraint", "CycleEvaluator", "DesignOptimizer", "OptimizationResult", "OptimizerOptions",
+           "load_optimization", "optimize", "CycleMetrics", "DesignCheck", "DesignError", "DesignSpace",
            "DesignSpaceSpec", "DesignVariable", "EvaluatorOptions", "Study", "StudyFileError", "StudySpec",
            "VariableSpec", "load_design_spec", "load_study", "metrics_from_result", "space_from_file"]

@@ -1,0 +1,768 @@
+"""Gradient design optimisation: the engine design that maximises (or minimises) a cycle metric.
+
+Problem, in the unit cube u of the design space (:meth:`DesignSpace.to_unit`, log axes for log variables)::
+
+    optimise    m_0(c(u), p(u))                            e.g. net power (W) or efficiency
+    subject to  lo_k <= m_k(c(u), p(u)) <= hi_k           cycle metrics: efficiency, power, stroke, ...
+                clearance_b(t_i) >= margin                 every branch, head and bottom, every mesh point
+                lo <= p_c(t_i) <= hi                       a chamber's pressure along the cycle
+                0 <= u <= 1,    the cycle stable (spectral radius of its monodromy < ``max_spectral_radius``)
+
+where c(u) is the periodic cycle of design u: the event-aligned collocation equations g(w, p(u)) = 0 of
+:mod:`flpee_opt.periodic.collocation` (the engine's one formulation of the physics).
+
+**Transcription (reduced space).**  The collocation equations are eliminated at every iterate: the cycle
+of the trial design is solved by Newton, continued from the cycle of the last iterate on its schedule and
+mesh (:func:`~flpee_opt.periodic.pss.resolve`, a few iterations), and every metric's gradient is exact by
+the implicit-function theorem (:mod:`flpee_opt.design.figures`: one condensed solve of the Newton
+Jacobian per iterate, one right-hand side per design variable).  SLSQP (``scipy.optimize``, a dense SQP
+with BFGS updates, suited to a handful of variables and a few hundred constraint rows) takes the steps.
+So every iterate is a true cycle of the engine: an optimiser stopped anywhere returns a design that runs.
+The simultaneous alternative (states and design in one IPOPT NLP) was measured on the U-engine with 60
+intervals: with the exact Hessian 0.5 s per iteration and no convergence in 200 iterations; with L-BFGS
+an improvement in 6 s but ``Error_In_Step_Computation`` and an end point whose events had coalesced.
+
+**The schedule is local.**  When the continuation fails, a phase duration is driven through zero or the
+solution leaves its schedule (:func:`~flpee_opt.periodic.pss.check_consistency`), the trial design is
+solved by the full pipeline from the last cycle's state (one simulated cycle, a new schedule, collocation):
+a *schedule change*, counted in the result.  **Stability**: a trial design without a cycle, with an
+unstable cycle (or above ``max_spectral_radius``), or invalid for the engine file's rules stops that SLSQP
+run; the run restarts from the best verified design of the start, in a trust box around it that halves at
+each failure (``OptimizerOptions.trust_radius``), and widens again when a run ends on the box's edge.
+
+**Multi-start**: the baseline and a Latin-hypercube sample of the space (``starts``); every start with a
+stable cycle runs; the distinct local optima (unit-cube distance > ``distinct_distance`` or objective
+differing by more than 1e-4 relative) are reported.  The best is then **confirmed** with the mesh of
+``flpee pss`` (120 intervals) and, on request, by time-stepping to a periodic cycle.
+
+KKT check at the optimum: the multipliers of the active constraint rows and bounds from a non-negative
+least-squares fit of the objective gradient (``scipy.optimize.nnls``), and the residual of that fit
+relative to the gradient's norm (0 at a KKT point).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from scipy.optimize import minimize, nnls
+
+from ..config import format_pydantic_errors, read_yaml_mapping
+from ..model import Engine
+from ..periodic.pss import (
+    PSSOptions,
+    PSSResult,
+    check_consistency,
+    finish,
+    map_newton_step,
+    solve_from_run,
+    solve_from_schedule,
+)
+from ..periodic.schedule import ScheduleError
+from ..simulate import SimulationError
+from .evaluator import CycleEvaluator, CycleMetrics, EvaluatorOptions, metrics_from_result
+from .figures import ALONG, DesignFigures, Figure, metric_problem
+from .space import DesignError, DesignSpace, DesignSpaceSpec
+from .study import ConstraintSpec, ObjectiveSpec, StudyFileError, metric_dimension
+
+
+# --------------------------------------------------------------------------------------------------
+# options and the study file
+# --------------------------------------------------------------------------------------------------
+@dataclass
+class OptimizerOptions:
+    """Options of :class:`DesignOptimizer`.
+
+    ``n_intervals``: collocation intervals of the cycles inside the optimisation (60: the evaluator's mesh);
+    ``max_iterations``: SLSQP iterations per run; ``tolerance``: SLSQP's ``ftol`` on the scaled objective
+    (the objective divided by its value at the start, so ~1e-6 relative); ``max_spectral_radius``: cycles
+    above it count as unstable; ``trust_radius``: the first trust box's half width in the unit cube after
+    a failed trial design; ``max_restarts``: SLSQP restarts per start; ``distinct_distance``: unit-cube
+    distance above which two optima are distinct; ``confirm_intervals``: mesh of the confirmation solve;
+    ``verify_time_stepping``: also confirm the optimum by time-stepping to a periodic cycle (~5-10 s);
+    ``feasibility_tolerance``: on the scaled constraint rows (clearances in cm, pressures in bar, metrics
+    relative to their bound); ``pipeline_distance``: a trial design that neither the tangent prediction nor a
+    re-derived schedule solves gets the full pipeline only when it lies farther than this (unit cube) from
+    every solved cycle (closer, the failure is two events about to coincide, and the pipeline fails too)."""
+
+    n_intervals: int = 60
+    max_iterations: int = 60
+    tolerance: float = 1e-7
+    max_spectral_radius: float = 0.999
+    trust_radius: float = 0.2
+    max_restarts: int = 6
+    distinct_distance: float = 0.05
+    confirm_intervals: int = 120
+    verify_time_stepping: bool = False
+    feasibility_tolerance: float = 1e-6
+    pipeline_distance: float = 0.01
+    verbose: bool = False
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class OptimizerOptionsSpec(_Strict):
+    """``options:`` of an optimisation study file (fields of :class:`OptimizerOptions`)."""
+
+    n_intervals: int = Field(60, ge=10, le=400)
+    max_iterations: int = Field(60, ge=1, le=1000)
+    tolerance: float = Field(1e-7, gt=0, lt=1)
+    max_spectral_radius: float = Field(0.999, gt=0, le=1)
+    trust_radius: float = Field(0.2, gt=0, le=1)
+    max_restarts: int = Field(6, ge=0, le=50)
+    distinct_distance: float = Field(0.05, gt=0)
+    confirm_intervals: int = Field(120, ge=10, le=400)
+    verify_time_stepping: bool = False
+    feasibility_tolerance: float = Field(1e-6, gt=0)
+    pipeline_distance: float = Field(0.01, ge=0)
+
+
+class OptimizeSpec(_Strict):
+    """An optimisation study file (``flpee optimize STUDY.yaml``)::
+
+        engine: ../models/u_engine.yaml
+        design: {variables: {...}, fixed: {...}}       # the DesignSpace schema shared with flpee study
+        objective: {metric: net_power_w, direction: maximize}
+        constraints: [{metric: min_clearance_m, min: 5 mm}, {metric: pressure_max_pa.tank, max: 2 bar}]
+        starts: 4                                      # the baseline and 3 Latin-hypercube designs
+        seed: 0
+        options: {max_iterations: 60, verify_time_stepping: true}
+    """
+
+    engine: str
+    name: str | None = None
+    description: str = ""
+    design: DesignSpaceSpec
+    objective: ObjectiveSpec
+    constraints: list[ConstraintSpec] = Field(default_factory=list)
+    starts: int = Field(4, ge=1, le=200)
+    seed: int = 0
+    options: OptimizerOptionsSpec = Field(default_factory=OptimizerOptionsSpec)
+
+
+@dataclass
+class Constraint:
+    """``lower <= metric <= upper`` (SI; None: no bound)."""
+
+    metric: str
+    lower: float | None = None
+    upper: float | None = None
+
+
+@dataclass
+class OptimizationDefinition:
+    spec: OptimizeSpec
+    path: Path
+    engine_path: Path
+    name: str
+    constraints: list[Constraint]
+
+    def options(self) -> OptimizerOptions:
+        return OptimizerOptions(**self.spec.options.model_dump())
+
+
+def load_optimization(path: str | Path) -> OptimizationDefinition:
+    """Read and validate an optimisation study file; every problem is a :class:`StudyFileError` naming the
+    field, the value and what is allowed (metrics without an exact derivative included, once the engine is
+    known: :func:`build_optimizer`)."""
+    path = Path(path)
+    raw = read_yaml_mapping(path, what="optimisation study file", error=StudyFileError)
+    try:
+        spec = OptimizeSpec.model_validate(raw)
+    except ValidationError as exc:
+        raise StudyFileError(format_pydantic_errors(raw, exc, f"invalid optimisation study file {path}")) from None
+    errors: list[str] = []
+    engine_path = (path.parent / spec.engine).resolve()
+    if not engine_path.is_file():
+        errors.append(f"engine: no such engine file {str(engine_path)!r} (the path is relative to the study file) "
+                      f"(got {spec.engine!r})")
+    constraints = []
+    for i, c in enumerate(spec.constraints):
+        if c.min is None and c.max is None:
+            errors.append(f"constraints.[{i}] ({c.metric}): give min, max or both")
+            continue
+        try:
+            lo, hi = c.bounds()
+        except Exception as exc:  # noqa: BLE001 - a unit error, named with its field
+            errors.append(f"constraints.[{i}] ({c.metric}): {exc} (a {metric_dimension(c.metric)})")
+            continue
+        if lo is not None and hi is not None and lo > hi:
+            errors.append(f"constraints.[{i}] ({c.metric}): min {c.min!r} is above max {c.max!r}")
+        constraints.append(Constraint(c.metric, lo, hi))
+    if errors:
+        raise StudyFileError(f"invalid optimisation study file {path}:\n" + "\n".join(f"  - {e}" for e in errors))
+    return OptimizationDefinition(spec, path, engine_path, spec.name or path.stem, constraints)
+
+
+def build_optimizer(defn: OptimizationDefinition) -> DesignOptimizer:
+    """The optimiser of a study file: its engine, design space, objective and constraints."""
+    from ..config import ModelError, load_model
+    from ..model import build_engine
+
+    try:
+        engine = build_engine(load_model(defn.engine_path))
+    except ModelError as exc:
+        raise StudyFileError(f"{defn.path}: engine: {exc}") from None
+    try:
+        space = DesignSpace.from_spec(engine, defn.spec.design)
+    except DesignError as exc:
+        raise StudyFileError(f"{defn.path}: design: {exc}") from None
+    try:
+        return DesignOptimizer(engine, space, defn.spec.objective.metric, defn.spec.objective.direction,
+                               defn.constraints, defn.options())
+    except DesignError as exc:
+        raise StudyFileError(f"{defn.path}: {exc}") from None
+
+
+# --------------------------------------------------------------------------------------------------
+# results
+# --------------------------------------------------------------------------------------------------
+@dataclass
+class StartOutcome:
+    """One start of the multi-start: where it began, where it ended, and how."""
+
+    index: int
+    start: dict[str, float]
+    start_verdict: str
+    start_objective: float | None = None
+    design: dict[str, float] = field(default_factory=dict)
+    objective: float | None = None
+    feasible: bool = False
+    status: str = ""
+    iterations: int = 0
+    evaluations: int = 0
+    restarts: int = 0
+    wall_time_s: float = 0.0
+
+
+@dataclass
+class OptimizationResult:
+    """The outcome of :func:`optimize` (``optimization.json``): the best verified design, its metrics, the
+    KKT figures, every start and distinct optimum, and the solver's accounting."""
+
+    success: bool
+    message: str
+    objective: str
+    direction: str
+    design: dict[str, float]
+    objective_value: float | None
+    baseline_design: dict[str, float]
+    baseline_value: float | None
+    metrics: CycleMetrics | None
+    baseline: CycleMetrics | None
+    confirmed: CycleMetrics | None
+    constraint_values: list[dict[str, Any]] = field(default_factory=list)
+    bound_multipliers: dict[str, float] = field(default_factory=dict)
+    kkt_residual: float | None = None
+    starts: list[StartOutcome] = field(default_factory=list)
+    optima: list[dict[str, Any]] = field(default_factory=list)
+    cycle_solves: int = 0
+    schedule_changes: int = 0
+    failed_trials: int = 0
+    iterations: int = 0
+    wall_time_s: float = 0.0
+    history: list[dict[str, Any]] = field(default_factory=list)
+    time_stepping: dict[str, Any] | None = None
+    parameters: np.ndarray | None = None
+    result: PSSResult | None = None  # the confirmed cycle (for plots and sensitivities)
+    baseline_result: PSSResult | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        out = {k: v for k, v in asdict(self).items() if k not in ("history", "parameters", "result", "baseline_result",
+                                                                  "metrics", "baseline", "confirmed")}
+        for key in ("metrics", "baseline", "confirmed"):
+            m = getattr(self, key)
+            out[key] = None if m is None else {k: v for k, v in asdict(m).items() if k != "timings_s"}
+        return out
+
+
+class _TrialFailed(Exception):
+    """A trial design of SLSQP has no usable cycle (invalid, no cycle, unstable, solver failed)."""
+
+
+@dataclass
+class _Iterate:
+    u: np.ndarray
+    design: dict[str, float]
+    result: PSSResult
+    figures: dict[str, Figure]
+    f: float
+    df: np.ndarray
+    c: np.ndarray
+    dc: np.ndarray
+    how: str
+
+    @property
+    def violation(self) -> float:
+        return float(max(0.0, -self.c.min())) if self.c.size else 0.0
+
+
+# --------------------------------------------------------------------------------------------------
+# the optimiser
+# --------------------------------------------------------------------------------------------------
+_ROW_SCALE = {"length": 0.01, "pressure": 1e5}  # clearances in cm, pressures in bar
+
+
+class DesignOptimizer:
+    """Gradient optimisation of one metric over a :class:`DesignSpace` (module docstring).  Build once;
+    ``run(starts)`` any number of times (the cycle evaluator, its solvers and collocation problems are
+    kept)."""
+
+    def __init__(self, engine: Engine, space: DesignSpace, objective: str = "net_power_w",
+                 direction: Literal["maximize", "minimize"] = "maximize",
+                 constraints: list[Constraint] | None = None, options: OptimizerOptions | None = None) -> None:
+        self.engine, self.space = engine, space
+        self.options = options or OptimizerOptions()
+        problems = []
+        for where, metric in [("objective.metric", objective)] + [
+                (f"constraints.[{i}].metric", c.metric) for i, c in enumerate(constraints or [])]:
+            problem = metric_problem(metric, engine)
+            if problem:
+                problems.append(f"{where}: {problem}")
+        if direction not in ("maximize", "minimize"):
+            problems.append(f"objective.direction: {direction!r} (allowed: maximize, minimize)")
+        if problems:
+            raise DesignError("invalid optimisation problem:\n" + "\n".join(f"  - {p}" for p in problems))
+        self.objective, self.direction = objective, direction
+        self.sign = -1.0 if direction == "maximize" else 1.0
+        self.constraints = list(constraints or [])
+        self.metrics = list(dict.fromkeys([objective] + [c.metric for c in self.constraints]))
+        # a trial design that the continuation cannot reach gets the pipeline from the nearest cycle's state,
+        # cut short (2 map steps, 1 extrapolation round, 2 schedule updates): SLSQP's next step is cheaper than
+        # the pipeline's robust path
+        pss = PSSOptions(n_intervals=self.options.n_intervals, ipopt=False, early_death=True, map_steps=2,
+                         rre_rounds=1, max_schedule_updates=2)
+        self.evaluator = CycleEvaluator(engine, space, EvaluatorOptions(pss=pss))
+        self.figures = DesignFigures(space)
+        self._reset_counters()
+
+    def _reset_counters(self) -> None:
+        self.history: list[dict[str, Any]] = []
+        self.cycle_solves = 0
+        self.schedule_changes = 0
+        self.failed_trials = 0
+        self._failed: dict[bytes, str] = {}
+        self._t0 = time.perf_counter()
+
+    # ---- one trial design ------------------------------------------------------------------------------
+    def _cycle(self, p: np.ndarray) -> tuple[PSSResult, str]:
+        """The cycle at ``p``, continued from the anchor (the last iterate's cycle), else by the pipeline
+        from the anchor's state (a new schedule)."""
+        u = self.space.to_unit(self._trial_design)
+        nearest = sorted(self._anchors, key=lambda a: float(np.linalg.norm(a[0] - u)))
+        self.cycle_solves += 1
+        # the tangent prediction from the nearest solved cycle of each schedule (up to 3 schedules): on
+        # either side of a change of the event order one of them holds
+        tried: set = set()
+        for u_b, other, tangent_b in nearest:
+            key = other.schedule.structure_key()
+            if key in tried or len(tried) >= 3:
+                continue
+            tried.add(key)
+            result = self._predicted(other, tangent_b, u - u_b, p)
+            if result is not None and self._usable(result):
+                return result, "continuation"
+        u_a, anchor, tangent = nearest[0]
+        solver = self.evaluator.solver
+        result = self._rescheduled(anchor, tangent, u - u_a, p)
+        if result is not None and self._usable(result):
+            if result.schedule.structure_key() != anchor.schedule.structure_key():
+                self.schedule_changes += 1
+                return result, "new schedule (one cycle)"
+            return result, "re-derived schedule"
+        if float(np.linalg.norm(u - u_a)) < self.options.pipeline_distance:
+            # close to a solved cycle, the prediction and the re-derived schedule both failed: typically two
+            # events about to coincide (a phase of vanishing duration), where the pipeline fails too
+            raise _TrialFailed(f"no cycle on either side of a change of the event order near the design at "
+                               f"distance {float(np.linalg.norm(u - u_a)):.3g}")
+        col = anchor.collocation
+        result = solver.solve(p, col.x0, col.u[0], on_section=True, warmup_cycles=2, fallback=False)
+        if result.verdict == "cycle" and self._usable(result):
+            if result.schedule.structure_key() != anchor.schedule.structure_key():
+                self.schedule_changes += 1
+                return result, "new schedule (pipeline)"
+            return result, "pipeline"
+        if result.verdict == "cycle":
+            radius = result.spectral_radius
+            raise _TrialFailed(f"unstable cycle (spectral radius {radius:.4f} > {self.options.max_spectral_radius})"
+                               if radius is not None else "cycle without stability figures")
+        raise _TrialFailed(f"{result.verdict}: {result.message}")
+
+    def _predicted(self, anchor: PSSResult, tangent: np.ndarray | None, du: np.ndarray,
+                   p: np.ndarray) -> PSSResult | None:
+        """Newton on the anchor's schedule and mesh from the first-order prediction w_a + (dw/du) du (the
+        cycle's tangent, from the gradient computation at the anchor), which stays in Newton's region of
+        convergence for steps many times longer than the anchor itself (the smoothed valve laws make the
+        collocation equations stiffly nonlinear in the design)."""
+        if tangent is None:
+            return None
+        problem = anchor.problem
+        t0 = time.perf_counter()
+        w, status, iterations, ok = problem.solve_newton(p, anchor.collocation.w + tangent @ du, max_iter=8)
+        if not ok:
+            return None  # beyond the prediction's reach (typically: the event order changes)
+        sol = problem.solve(p, w, method="newton")  # converged already: packs the solution
+        if not sol.success:
+            return None
+        result = PSSResult("cycle", "", self.engine, p, schedule=anchor.schedule, collocation=sol,
+                           timings={"solve_s": time.perf_counter() - t0}, problem=problem)
+        return finish(result, self.evaluator.options.pss)
+
+    def _rescheduled(self, anchor: PSSResult, tangent: np.ndarray | None, du: np.ndarray,
+                     p: np.ndarray) -> PSSResult | None:
+        """The schedule re-derived from one simulated cycle from the predicted cycle start (the anchor's
+        cycle moved along its tangent), then collocation (Newton) on it: the cheap way across a change of
+        the event order."""
+        if tangent is None:
+            return None
+        problem, solver = anchor.problem, self.evaluator.solver
+        x0 = np.asarray(problem._unpack(anchor.collocation.w + tangent @ du)[0])[:, 0]
+        options = self.evaluator.options.pss
+        try:
+            sim = solver.lean_simulator(p)
+            run = sim.run(until_periodic=True, max_cycles=1, min_cycles=1, keep_cycles=1, x0=x0,
+                          u0=anchor.collocation.u[0], start_on_section=True, min_stroke=options.min_stroke)
+            result = solve_from_run(self.engine, p, sim, run, options, {}, run.cycles, solver.fine, method="newton")
+            if result.verdict == "cycle":
+                return result
+            # the simulated cycle is not periodic enough for Newton: one Newton step on the cycle map first
+            x_new, schedule = map_newton_step(self.engine, sim, run, p, options, solver.coarse)
+            return solve_from_schedule(self.engine, p, sim, schedule, x_new, options, {}, run.cycles, solver.fine,
+                                       method="newton")
+        except (SimulationError, ScheduleError, RuntimeError, np.linalg.LinAlgError):
+            return None
+
+    def _usable(self, result: PSSResult) -> bool:
+        sol = result.collocation
+        if result.verdict != "cycle" or sol is None or np.any(sol.durations <= 0):
+            return False
+        if check_consistency(self.engine, result.schedule, sol):
+            return False
+        radius = result.spectral_radius
+        return radius is not None and radius < self.options.max_spectral_radius
+
+    def _rows(self, figures: dict[str, Figure]) -> tuple[np.ndarray, np.ndarray]:
+        """Scaled constraint rows c >= 0 and their gradients."""
+        cs, dcs = [], []
+        for con in self.constraints:
+            fig = figures[con.metric]
+            head = con.metric.partition(".")[0]
+            scale = _ROW_SCALE.get(metric_dimension(con.metric))
+            along = head in ALONG
+            for bound, sense in ((con.lower, 1.0), (con.upper, -1.0)):
+                if bound is None:
+                    continue
+                s = scale or max(abs(bound), abs(self._reference.get(con.metric, 0.0)), 1e-12)
+                # where the bound is on its extreme's side (clearance >= margin at every point, pressure <= a
+                # limit at every point): one row per profile, its extreme over the mesh points (the dead
+                # centres are mesh points, so the extreme is smooth while the schedule holds; a fixed number
+                # of rows whatever the mesh); the extreme of the whole metric otherwise
+                if along and ((sense > 0 and fig.extreme == "min") or (sense < 0 and fig.extreme == "max")):
+                    values, grads = fig.extremes()
+                    cs.append(sense * (values - bound) / s)
+                    dcs.append(sense * grads / s)
+                else:
+                    cs.append(np.array([sense * (fig.value - bound) / s]))
+                    dcs.append(sense * fig.value_gradient[None, :] / s)
+        n = len(self.space.variables)
+        if not cs:
+            return np.zeros(0), np.zeros((0, n))
+        return np.concatenate(cs), np.vstack(dcs)
+
+    def _iterate(self, u: np.ndarray) -> _Iterate:
+        key = np.asarray(u, dtype=float).round(15).tobytes()
+        if self._cache is not None and self._cache[0] == key:
+            return self._cache[1]
+        if key in self._failed:
+            raise _TrialFailed(self._failed[key])  # tried already (a restart retracing its steps)
+        t0 = time.perf_counter()
+        u = np.clip(np.asarray(u, dtype=float), 0.0, 1.0)
+        design = self.space.from_unit(u)
+        row: dict[str, Any] = {"start": self._start_index, **design}
+        try:
+            check = self.space.check(design)
+            if not check.valid:
+                raise _TrialFailed(f"invalid design: {check.message}")
+            self._trial_design = design
+            result, how = self._cycle(check.p)
+            figures = self.figures.evaluate(result, design, self.metrics)
+        except _TrialFailed as exc:
+            self.failed_trials += 1
+            self._failed[key] = str(exc)
+            row.update({"status": "failed", "message": str(exc), "wall_time_s": time.perf_counter() - t0})
+            self.history.append(row)
+            raise
+        obj = figures[self.objective]
+        f = self.sign * obj.value / self._objective_scale
+        df = self.sign * obj.value_gradient / self._objective_scale
+        c, dc = self._rows(figures)
+        it = _Iterate(u, design, result, figures, f, df, c, dc, how)
+        self._anchors.append((u, result, self.figures.tangent))
+        self._cache = (key, it)
+        row.update({"status": how, self.objective: obj.value, "violation": it.violation,
+                    "spectral_radius": result.spectral_radius,
+                    **{c.metric: figures[c.metric].value for c in self.constraints},
+                    "wall_time_s": time.perf_counter() - t0, "elapsed_s": time.perf_counter() - self._t0})
+        self.history.append(row)
+        if self.options.verbose:
+            print(f"  {self.objective} {obj.value:.6g}  violation {it.violation:.2e}  [{how}]  "
+                  f"{self.space.describe(design)}")
+        if it.violation <= self.options.feasibility_tolerance and (self._best is None or it.f < self._best.f):
+            self._best = it
+        return it
+
+    # ---- one start ---------------------------------------------------------------------------------------
+    def _run_start(self, index: int, start: dict[str, float]) -> StartOutcome:
+        """SLSQP from ``start`` in a sequence of trust boxes (module docstring): a box of half width
+        ``trust_radius`` around the current best design; a run that ends on the box's edge moves the box
+        there (and doubles it), a failed trial design halves it around the best verified design."""
+        t0 = time.perf_counter()
+        metrics = self.evaluator.evaluate(start)
+        outcome = StartOutcome(index, dict(start), metrics.verdict)
+        self._start_index = index
+        self.cycle_solves += 1
+        if not metrics.feasible:
+            outcome.status = f"skipped: {metrics.verdict} ({metrics.message})"
+            outcome.wall_time_s = time.perf_counter() - t0
+            return outcome
+        result = self.evaluator.last_result
+        u = self.space.to_unit(start)
+        figures = self.figures.evaluate(result, start, self.metrics)
+        self._anchors, self._cache, self._best = [(u, result, self.figures.tangent)], None, None
+        self._reference = {m: figures[m].value for m in self.metrics}
+        self._objective_scale = max(abs(self._reference[self.objective]), 1e-12)
+        outcome.start_objective = self._reference[self.objective]
+        first = self._iterate(u)
+        radius = self.options.trust_radius
+        status, iterations, evaluations = "", 0, 0
+        for restart in range(self.options.max_restarts + 1):
+            outcome.restarts = restart
+            lo, hi = np.maximum(0.0, u - radius), np.minimum(1.0, u + radius)
+            n_before = len(self.history)
+            try:
+                res = minimize(lambda z: self._iterate(z).f, u, jac=lambda z: self._iterate(z).df, method="SLSQP",
+                               bounds=list(zip(lo, hi, strict=True)),
+                               constraints=[{"type": "ineq", "fun": lambda z: self._iterate(z).c,
+                                             "jac": lambda z: self._iterate(z).dc}] if first.c.size else [],
+                               options={"maxiter": self.options.max_iterations, "ftol": self.options.tolerance})
+            except _TrialFailed as exc:
+                evaluations += len(self.history) - n_before
+                best = self._best or first
+                u, radius = best.u.copy(), radius / 2
+                self._cache = (best.u.round(15).tobytes(), best)
+                status = f"trust box halved to {radius:.3g} after a failed trial design ({exc})"
+                if radius < 1e-2:
+                    break  # the best design is hemmed in by designs without a usable cycle
+                continue
+            iterations += int(res.nit)
+            evaluations += len(self.history) - n_before
+            status = f"SLSQP: {res.message} (status {res.status})"
+            best = self._best or self._iterate(res.x)
+            on_edge = np.any(((np.abs(best.u - lo) < 1e-6) & (lo > 0)) | ((np.abs(best.u - hi) < 1e-6) & (hi < 1)))
+            moved = float(np.max(np.abs(best.u - u)))
+            u = best.u.copy()
+            self._cache = (best.u.round(15).tobytes(), best)
+            if on_edge:
+                radius = min(0.5, 2 * radius)  # the optimum lies beyond the box: move it and widen it
+                continue
+            if res.success or moved < 1e-9:
+                break
+        best = self._best
+        outcome.iterations, outcome.evaluations, outcome.status = iterations, evaluations, status
+        if best is not None:
+            outcome.design, outcome.objective, outcome.feasible = dict(best.design), best.figures[self.objective].value, True
+            self._best_of_start = best
+        else:
+            outcome.status += " (no feasible design found from this start)"
+            self._best_of_start = None
+        outcome.wall_time_s = time.perf_counter() - t0
+        return outcome
+
+    # ---- the study -----------------------------------------------------------------------------------------
+    def run(self, starts: int | list[dict[str, float]] = 1, seed: int = 0) -> OptimizationResult:
+        """Optimise from ``starts`` designs (an int: the baseline and ``starts - 1`` Latin-hypercube designs;
+        or a list of designs).  Never raises for a bad design or a solver failure: the result says why."""
+        self._reset_counters()
+        t0 = time.perf_counter()
+        baseline = self.space.baseline
+        if isinstance(starts, int):
+            designs = [baseline] + (self.space.sample(starts - 1, seed=seed, method="lhs") if starts > 1 else [])
+        else:
+            designs = [self.space.complete(d) for d in starts]
+        base_metrics = self.evaluator.evaluate(baseline)
+        base_result = self.evaluator.last_result if base_metrics.has_cycle else None
+        outcomes, bests = [], []
+        for k, d in enumerate(designs):
+            outcome = self._run_start(k, d)
+            outcomes.append(outcome)
+            if outcome.feasible:
+                bests.append((outcome, self._best_of_start))
+        base_value = _metric_of(base_metrics, self.objective, self.space) if base_metrics.feasible else None
+        result = OptimizationResult(
+            success=False, message="", objective=self.objective, direction=self.direction, design={},
+            objective_value=None, baseline_design=baseline, baseline_value=base_value, metrics=None,
+            baseline=base_metrics, confirmed=None, starts=outcomes, cycle_solves=self.cycle_solves,
+            failed_trials=self.failed_trials, iterations=sum(o.iterations for o in outcomes),
+            history=self.history, baseline_result=base_result)
+        if not bests:
+            result.message = ("no start reached a feasible design with a stable cycle: "
+                              + "; ".join(f"start {o.index}: {o.status}" for o in outcomes))
+            result.schedule_changes = self.schedule_changes
+            result.wall_time_s = time.perf_counter() - t0
+            return result
+        bests.sort(key=lambda pair: pair[1].f)
+        optima: list[dict[str, Any]] = []
+        for outcome, it in bests:
+            value = it.figures[self.objective].value
+            if any(np.linalg.norm(it.u - np.asarray(o["u"])) < self.options.distinct_distance
+                   or abs(value - o["objective"]) <= 1e-4 * abs(o["objective"]) for o in optima):
+                for o in optima:
+                    if np.linalg.norm(it.u - np.asarray(o["u"])) < self.options.distinct_distance:
+                        o["starts"].append(outcome.index)
+                continue
+            optima.append({"design": dict(it.design), "objective": value, "u": it.u.tolist(),
+                           "starts": [outcome.index]})
+        best_outcome, best = bests[0]
+        result.optima = optima
+        result.design = dict(best.design)
+        result.objective_value = best.figures[self.objective].value
+        result.metrics = metrics_from_result(best.result, best.design)
+        result.parameters = best.result.p.copy()
+        result.constraint_values, result.bound_multipliers, result.kkt_residual = self._kkt(best)
+        confirmed = self._confirm(best)
+        result.confirmed = confirmed[0]
+        result.result = confirmed[1]
+        if self.options.verify_time_stepping:
+            result.time_stepping = self.time_stepping_check(best.result.p, confirmed[0])
+        result.schedule_changes = self.schedule_changes
+        result.cycle_solves = self.cycle_solves
+        result.failed_trials = self.failed_trials
+        result.wall_time_s = time.perf_counter() - t0
+        conf_value = None if confirmed[0] is None else _metric_of(confirmed[0], self.objective, self.space)
+        result.success = confirmed[0] is not None and confirmed[0].feasible
+        note = (f"confirmed with {self.options.confirm_intervals} intervals: {conf_value:.6g}"
+                if conf_value is not None else f"NOT confirmed: {confirmed[0].message if confirmed[0] else ''}")
+        result.message = (f"{self.objective} {result.objective_value:.6g} (baseline "
+                          f"{base_value if base_value is None else f'{base_value:.6g}'}), start {best_outcome.index}: "
+                          f"{best_outcome.status}; {len(optima)} distinct optimum(s) from {len(bests)} of "
+                          f"{len(designs)} starts; {note}")
+        return result
+
+    def _kkt(self, it: _Iterate) -> tuple[list[dict[str, Any]], dict[str, float], float]:
+        """Constraint values, multipliers and the relative KKT residual at ``it`` (module docstring).  A
+        multiplier (>= 0) is the objective's loss per unit tightening of the bound (objective units per
+        constraint unit: e.g. W per metre of clearance margin); 0 for an inactive constraint."""
+        tol = 1e-5
+        active = np.where(it.c <= tol)[0] if it.c.size else np.zeros(0, dtype=int)
+        columns = [it.dc[i] for i in active]
+        names = [("row", int(i)) for i in active]
+        for j, v in enumerate(self.space.variables):
+            if it.u[j] <= 1e-7:
+                columns.append(np.eye(it.u.size)[j])
+                names.append(("lower", v.name))
+            elif it.u[j] >= 1 - 1e-7:
+                columns.append(-np.eye(it.u.size)[j])
+                names.append(("upper", v.name))
+        # minimisation of f subject to c >= 0: grad f = sum_i lambda_i grad c_i, lambda >= 0
+        if columns:
+            A = np.array(columns).T
+            lam, res = nnls(A, it.df)
+        else:
+            lam, res = np.zeros(0), float(np.linalg.norm(it.df))
+        residual = float(res / max(np.linalg.norm(it.df), 1e-300))
+        # rows back to their constraints (the rows of each constraint in the order of _rows)
+        owners: list[tuple[int, float]] = []
+        for k, con in enumerate(self.constraints):
+            fig = it.figures[con.metric]
+            along = con.metric.partition(".")[0] in ALONG
+            for bound, sense in ((con.lower, 1.0), (con.upper, -1.0)):
+                if bound is None:
+                    continue
+                n = fig.extremes()[0].size if along and ((sense > 0 and fig.extreme == "min") or (
+                    sense < 0 and fig.extreme == "max")) else 1
+                s = _ROW_SCALE.get(metric_dimension(con.metric)) or max(abs(bound), abs(
+                    self._reference.get(con.metric, 0.0)), 1e-12)
+                owners += [(k, s)] * n
+        per_constraint = np.zeros(len(self.constraints))
+        bound_mult: dict[str, float] = {}
+        for (kind, ref), value in zip(names, lam, strict=True):
+            if kind == "row":
+                k, s = owners[ref]
+                per_constraint[k] += value * self._objective_scale / s
+            else:
+                v = self.space.variable(ref)
+                width = (math.log(v.upper / v.lower) * it.design[v.name]) if v.log else (v.upper - v.lower)
+                bound_mult[f"{ref}.{kind}"] = float(value * self._objective_scale / width)
+        values = []
+        for k, con in enumerate(self.constraints):
+            fig = it.figures[con.metric]
+            values.append({"metric": con.metric, "min": con.lower, "max": con.upper, "value": fig.value,
+                           "satisfied": bool((con.lower is None or fig.value >= con.lower - 1e-9 * abs(con.lower))
+                                             and (con.upper is None or fig.value <= con.upper + 1e-9 * abs(con.upper))),
+                           "multiplier": float(per_constraint[k])})
+        return values, bound_mult, residual
+
+    def _confirm(self, it: _Iterate) -> tuple[CycleMetrics | None, PSSResult | None]:
+        """The optimum through the full pipeline on the mesh of ``flpee pss`` (``confirm_intervals``)."""
+        options = PSSOptions(n_intervals=self.options.confirm_intervals, ipopt=False)
+        evaluator = CycleEvaluator(self.engine, self.space, EvaluatorOptions(pss=options, warm_start=False))
+        metrics = evaluator.evaluate(it.design)
+        return metrics, evaluator.last_result
+
+    def time_stepping_check(self, p: np.ndarray, reference: CycleMetrics | None) -> dict[str, Any]:
+        """Time-stepping of the design to a periodic cycle (the engine's own simulator, as ``flpee simulate
+        --until-periodic``): its net power, period and smallest clearances against ``reference``."""
+        from ..simulate import Simulator
+        from ..summary import cycle_summary
+
+        t0 = time.perf_counter()
+        run = Simulator(self.engine, p).run(until_periodic=True)
+        s = cycle_summary(run)
+        y = run.output_array()
+        t_a = run.sections[-2][0] if len(run.sections) >= 2 else 0.0
+        mask = run.t >= t_a - 1e-12
+        clear = {}
+        for column in self.engine.config.columns:
+            for b in column.branches:
+                base = f"columns.{column.name}.branches.{b.name}"
+                level = y[mask, self.engine.output_index(f"{b.name}.level")]
+                h, rest = self.engine.param_value(f"{base}.cylinder_height", p), self.engine.param_value(
+                    f"{base}.rest_level", p)
+                clear[f"head.{b.name}"] = float(h - rest - level.max())
+                clear[f"bottom.{b.name}"] = float(rest + level.min())
+        out = {"status": run.status, "converged": bool(run.converged), "cycles": run.cycles,
+               "wall_time_s": time.perf_counter() - t0, "net_power_w": s["net_power_w"], "period_s": s["period_s"],
+               "efficiency": s["efficiency"], "min_clearance_m": min(clear.values()), "clearances_m": clear}
+        if reference is not None and reference.net_power_w and s["net_power_w"] is not None:
+            out["net_power_difference"] = (s["net_power_w"] - reference.net_power_w) / abs(reference.net_power_w)
+            out["period_difference"] = (s["period_s"] - reference.period_s) / reference.period_s
+        return out
+
+
+def _metric_of(metrics: CycleMetrics, metric: str, space: DesignSpace) -> float | None:
+    from .study import metric_value
+
+    p = space.check(metrics.design).p if metrics.design else space.engine.p_values
+    return metric_value(metrics, metric, space, p)
+
+
+def optimize(engine: Engine, space: DesignSpace, objective: str = "net_power_w",
+             direction: Literal["maximize", "minimize"] = "maximize",
+             constraints: list[Constraint | tuple[str, float | None, float | None]] | None = None,
+             starts: int | list[dict[str, float]] = 1, seed: int = 0,
+             options: OptimizerOptions | None = None) -> OptimizationResult:
+    """Optimise ``objective`` over ``space`` (module docstring); ``constraints`` as :class:`Constraint` or
+    ``(metric, lower, upper)`` in SI.  ``flpee optimize STUDY.yaml`` from a study file."""
+    cons = [c if isinstance(c, Constraint) else Constraint(*c) for c in (constraints or [])]
+    return DesignOptimizer(engine, space, objective, direction, cons, options).run(starts, seed=seed)
+
+
+__all__ = ["Constraint", "DesignOptimizer", "OptimizationDefinition", "OptimizationResult", "OptimizeSpec",
+           "OptimizerOptions", "StartOutcome", "build_optimizer", "load_optimization", "optimize"]
