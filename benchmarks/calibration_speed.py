@@ -1,4 +1,4 @@
-"""Benchmark: a fit of 3 parameters to a 30 s record at 100 Hz must finish in under 10 s.
+"""Benchmark: a fit of 3 parameters to a 30 s record at 100 Hz must finish in at most 5 s (issue 16).
 
 The record is a TUS1 free oscillation (models/rigs/tus1_open_u.yaml) generated in memory by the event-driven
 simulator (exact stick-slip), with white lidar noise of 0.3 mm and 1 ms sample-time jitter; the fitted
@@ -8,13 +8,14 @@ exact-model refinement and the statistics).
 
     python benchmarks/calibration_speed.py [--repeat N]
 
-Prints the wall time of each run, the ratio to the 10 s target, and the estimates against the truth; the exit
+Prints the wall time of each run, the ratio to the 5 s target, and the estimates against the truth; the exit
 code is 1 if the best run exceeds the target.
 """
 
 from __future__ import annotations
 
 import argparse
+import resource
 import sys
 import time
 from pathlib import Path
@@ -32,10 +33,16 @@ from flpee_opt.calibration import (
     synthetic_record,
 )
 
-TARGET_S = 10.0
+TARGET_S = 5.0
 ENGINE = ROOT / "models" / "rigs" / "tus1_open_u.yaml"
 TRUTH = {"columns.main.friction.dry_force": 0.02, "columns.main.friction.viscous_coefficient": 0.1,
          "columns.main.initial.displacement": -0.0786}
+
+
+def _cpu() -> float:
+    """CPU time of this process (s): on a shared machine a steadier figure than the wall time."""
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime
 
 
 def main() -> int:
@@ -53,12 +60,12 @@ def main() -> int:
               FreeParameter("columns.main.initial.displacement", -0.08, -0.2, 0.0)]
     times = []
     for k in range(args.repeat):
-        t0 = time.perf_counter()
-        result = fit(ENGINE, [RecordFit(record)], [ChannelFit("lidar")],
-                     [FreeParameter(p.path, p.initial, p.lower, p.upper) for p in params])
+        t0, c0 = time.perf_counter(), _cpu()
+        result = fit(ENGINE, [RecordFit(record)], [ChannelFit("lidar")], params)
         times.append(time.perf_counter() - t0)
         s = result.solver
-        print(f"run {k + 1}: {times[-1]:.2f} s  (ratio to the {TARGET_S:g} s target: {times[-1] / TARGET_S:.2f}; "
+        print(f"run {k + 1}: {times[-1]:.2f} s, CPU {_cpu() - c0:.2f} s  (ratio to the {TARGET_S:g} s target: "
+              f"{times[-1] / TARGET_S:.2f}; "
               f"IPOPT {s['status']}, {s['iterations']} iterations in {s['wall_time_s']:.2f} s, "
               f"{len(result.information['exact_refinement']['iterations'])} exact-model steps)")
     for path, truth in TRUTH.items():

@@ -52,6 +52,12 @@ from .problem import (  # noqa: F401  (re-exported: the public names of the cali
 from .shooting import ShootingNLP, Stage
 from .statistics import CalibrationResult, RecordFitResult, analyse  # noqa: F401
 
+# After a continuation the final-width solve only brings the estimate closer for the exact-model refinement, which
+# finishes the job: it is capped.  Where it converges (the shipped studies) it takes 8 to 10 iterations; where it
+# does not (benchmarks/calibration_speed.py: a cycle of period 8, whatever the substeps, the width or the stuck
+# schedule), more iterations bring nothing and its estimate loses against the continuation's.
+FINAL_STAGE_MAX_ITER = 20
+
 
 class Estimator:
     """Builds the problem, its unknowns and its NLP once for a set of records; :meth:`solve` runs the stages.
@@ -90,8 +96,9 @@ class Estimator:
         1. continuation: one loose IPOPT solve per continuation width (default 1e-3 m/s), the columns frozen
            where the data show them at rest (``stick_schedule``);
         2. the final width, with the columns frozen where the event-driven simulation at the current estimate is
-           stuck (shrunk by ``exact.STICK_MARGIN``); after a continuation this solve is loose (the exact-model
-           refinement finishes the job), and if it fails the continuation estimate is kept;
+           stuck (shrunk by ``exact.STICK_MARGIN``); after a continuation this solve is loose and capped at
+           ``FINAL_STAGE_MAX_ITER`` iterations (the exact-model refinement finishes the job), and if it fails the
+           continuation estimate is kept;
         3. of the continuation and final-width estimates, the one with the lower exact-model objective;
         4. Gauss-Newton on the exact model from there (:func:`.exact.refine`), and the statistics at its end.
 
@@ -122,7 +129,7 @@ class Estimator:
                 schedules = self.exact.schedules(w)
                 sched_info["stuck_steps"] = int(sum(a.sum() for a in schedules))
             w = nlp.solve(self.substeps, w, nlp.pvec(opts.velocity_width, schedules), "final width", stages,
-                          loose=w_prev is not None)
+                          loose=w_prev is not None, max_iter=FINAL_STAGE_MAX_ITER if w_prev is not None else None)
             status = stages[-1].status
         except (SimulationError, CalibrationError) as exc:
             if w_prev is None:

@@ -75,7 +75,7 @@ class Transcription:
     n_gaps: int
     nlp: dict[str, Any]
     hess: ca.Function
-    solvers: dict[bool, ca.Function] = field(default_factory=dict)  # by 'loose', built on first use
+    solvers: dict[tuple, ca.Function] = field(default_factory=dict)  # by (loose, max_iter), built on first use
 
 
 @dataclass
@@ -164,14 +164,18 @@ class ShootingNLP:
         pb = self.problem
         vel = [i for i, n in enumerate(pb.state_names) if n.endswith(".v")]
         lam = 0.0
+        nx = pb.nx
         for rd, (p, xs) in zip(pb.records, points):
             pts = xs[:: max(1, len(xs) // 400)]
             still = pts.copy()
             still[:, vel] = 0.0
-            for s in np.vstack([pts, still]):
-                jm = np.asarray(self.jac(s, p, width, rd.valve_open, np.zeros(pb.nc)))
-                if np.all(np.isfinite(jm)):
-                    lam = max(lam, float(np.max(np.abs(np.linalg.eigvals(jm)))))
+            states = np.vstack([pts, still])
+            n = len(states)
+            jms = np.asarray(self.jac.map(n)(states.T, p, width, rd.valve_open, np.zeros(pb.nc)))  # (nx, n nx)
+            jms = jms.reshape(nx, n, nx).transpose(1, 0, 2)
+            finite = np.all(np.isfinite(jms), axis=(1, 2))
+            if finite.any():
+                lam = max(lam, float(np.max(np.abs(np.linalg.eigvals(jms[finite])))))
         if key is not None:
             self._stiffness[(key, width)] = lam
         return lam
@@ -260,23 +264,27 @@ class ShootingNLP:
         nlp = {"x": V, "p": P, "f": 0.5 * ca.sumsqr(Rv), "g": ca.vertcat(G, Rv - R)}
         return Transcription(nsub, ca.Function("r", [W, P], [R]), yall_fns, G.numel(), nlp, hess_fn)
 
-    def _solver(self, tr: Transcription, loose: bool) -> ca.Function:
-        if loose not in tr.solvers:
+    def _solver(self, tr: Transcription, loose: bool, max_iter: int | None) -> ca.Function:
+        key = (loose, max_iter)
+        if key not in tr.solvers:
             opts = self.problem.options
             ipopt = {"print_level": 5 if opts.verbose else 0, "sb": "yes", "max_iter": opts.max_iter, "tol": opts.tol,
                      "acceptable_tol": 1e-4, "acceptable_iter": 5, "mu_strategy": "adaptive"}
             if loose:
                 ipopt.update(LOOSE, max_iter=min(opts.max_iter, LOOSE["max_iter"]))
-            tr.solvers[loose] = ca.nlpsol("calibration_warmstart" if loose else "calibration", "ipopt", tr.nlp,
-                                          {"hess_lag": tr.hess, "ipopt": ipopt, "print_time": bool(opts.verbose)})
-        return tr.solvers[loose]
+            if max_iter is not None:
+                ipopt["max_iter"] = min(ipopt["max_iter"], max_iter)
+            tr.solvers[key] = ca.nlpsol("calibration_warmstart" if loose else "calibration", "ipopt", tr.nlp,
+                                        {"hess_lag": tr.hess, "ipopt": ipopt, "print_time": bool(opts.verbose)})
+        return tr.solvers[key]
 
     # ---- solve ----------------------------------------------------------------------------------
     def solve(self, nsub: int, w: np.ndarray, pv: np.ndarray, label: str, stages: list[Stage],
-              loose: bool = False) -> np.ndarray:
+              loose: bool = False, max_iter: int | None = None) -> np.ndarray:
         """IPOPT from ``w``: the new unknowns; the stage's record is appended to ``stages`` (also when it fails).
-        A loose solve (an intermediate stage) stops at tolerance 1e-3 or after 50 iterations; a failure raises
-        :class:`CalibrationSolverError` with IPOPT's status and a hint."""
+        A loose solve (an intermediate stage) stops at tolerance 1e-3 or after 50 iterations (or ``max_iter``),
+        and its last iterate is accepted; a failure raises :class:`CalibrationSolverError` with IPOPT's status
+        and a hint."""
         lay = self.layout
         tr = self.transcription(nsub)
         lbv = np.concatenate([lay.lbw, np.full(lay.n_res, -np.inf)])
@@ -287,7 +295,7 @@ class ShootingNLP:
                 "the model gives non-finite outputs at the initial guess (check the initial guesses and bounds: a "
                 "chamber may empty or a level leave its cylinder)")
         t0 = time.perf_counter()
-        solver = self._solver(tr, loose)
+        solver = self._solver(tr, loose, max_iter)
         sol = solver(x0=np.concatenate([w, r0]), p=pv, lbx=lbv, ubx=ubv, lbg=0.0, ubg=0.0)
         stats = solver.stats()
         status = stats["return_status"]
