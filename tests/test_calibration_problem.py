@@ -104,3 +104,11 @@ def test_study_result_folder_has_the_resolved_model(tmp_path):
                                                                       rel=1e-12)
     assert resolved["parameters"][DRY]["unit"] == "N"
     assert resolved["definition_si"]["columns"][0]["name"] == "main"
+    # the stages as Estimator.solve states them: each once, the final width capped after the continuation
+    from flpee_opt.calibration.estimator import FINAL_STAGE_MAX_ITER
+
+    stages = result["solver"]["stages"]
+    assert [s["stage"] for s in stages] == ["continuation", "final width"]
+    assert [s["velocity_width_m_s"] for s in stages] == [1e-3, 1e-4]
+    assert stages[1]["iterations"] <= FINAL_STAGE_MAX_ITER
+    assert result["solver"]["iterations"] == sum(s["iterations"] for s in stages)
