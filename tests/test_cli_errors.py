@@ -622,9 +622,44 @@ def test_error_values_are_shown_like_engine_errors():
 
 
 # --------------------------------------------------------------------------------------------------
+# optimize (flpee_opt.design.optimize): options and study files, every case before any cycle is solved
+# --------------------------------------------------------------------------------------------------
+def _optimize_file(tmp_path, **changes):
+    data = {"engine": str(U_ENGINE), "design": {"variables": {"diameter": {
+        "paths": ["columns.main.branches.cold.diameter"], "lower": "30 mm", "upper": "50 mm"}}},
+        "objective": {"metric": "net_power_w", "direction": "maximize"}, **changes}
+    path = tmp_path / "optimize.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def test_optimize_bad_options_and_paths(tmp_path):
+    names(flpee("optimize", _optimize_file(tmp_path), "--starts", "0"), "--starts", "between 1 and 200", "(got 0)")
+    names(flpee("optimize", tmp_path / "none.yaml"), "STUDY", "no such file")
+    (tmp_path / "notes.txt").write_text("x\n")
+    names(flpee("optimize", _optimize_file(tmp_path), "--out", tmp_path / "notes.txt"), "--out",
+          "is an existing file, expected a folder")
+
+
+@pytest.mark.parametrize("changes, fragments", [
+    ({"objective": {"metric": "power", "direction": "maximize"}}, ["objective.metric", "unknown metric 'power'"]),
+    ({"objective": {"metric": "spectral_radius", "direction": "minimize"}}, ["objective.metric", "max_spectral_radius"]),
+    ({"starts": 0}, ["starts", "(got 0)"]),
+    ({"engine": "missing.yaml"}, ["engine", "no such engine file"]),
+    ({"design": {"variables": {"d": {"paths": ["columns.main.nope"], "lower": 1, "upper": 2}}}},
+     ["variables.d.paths", "unknown parameter 'columns.main.nope'"]),
+    ({"constraints": [{"metric": "min_clearance_m", "min": "2 bar"}]}, ["constraints.[0]", "min_clearance_m"]),
+    ({"options": {"max_iterations": 0}}, ["options.max_iterations", "(got 0)"]),
+])
+def test_optimize_bad_study_file(tmp_path, changes, fragments):
+    names(flpee("optimize", _optimize_file(tmp_path, **changes), "--out", tmp_path / "out"), *fragments)
+    assert not (tmp_path / "out").exists()
+
+
+# --------------------------------------------------------------------------------------------------
 # every command has a case here
 # --------------------------------------------------------------------------------------------------
-COVERED = {"check", "simulate", "pss", "calibrate", "verify", "dashboard", "validate", "study"}
+COVERED = {"check", "simulate", "pss", "calibrate", "verify", "dashboard", "validate", "study", "optimize"}
 
 
 def test_every_command_is_covered_by_the_battery():

@@ -94,8 +94,8 @@ class OptimizerOptions:
     max_iterations: int = 60
     tolerance: float = 1e-7
     max_spectral_radius: float = 0.999
-    trust_radius: float = 0.2
-    max_restarts: int = 6
+    trust_radius: float = 0.1
+    max_restarts: int = 12
     distinct_distance: float = 0.05
     confirm_intervals: int = 120
     verify_time_stepping: bool = False
@@ -115,8 +115,8 @@ class OptimizerOptionsSpec(_Strict):
     max_iterations: int = Field(60, ge=1, le=1000)
     tolerance: float = Field(1e-7, gt=0, lt=1)
     max_spectral_radius: float = Field(0.999, gt=0, le=1)
-    trust_radius: float = Field(0.2, gt=0, le=1)
-    max_restarts: int = Field(6, ge=0, le=50)
+    trust_radius: float = Field(0.1, gt=0, le=1)
+    max_restarts: int = Field(12, ge=0, le=50)
     distinct_distance: float = Field(0.05, gt=0)
     confirm_intervals: int = Field(120, ge=10, le=400)
     verify_time_stepping: bool = False
@@ -617,7 +617,8 @@ class DesignOptimizer:
             result.schedule_changes = self.schedule_changes
             result.wall_time_s = time.perf_counter() - t0
             return result
-        bests.sort(key=lambda pair: pair[1].f)
+        # by the objective itself (each start scales its SLSQP objective by its own start value)
+        bests.sort(key=lambda pair: self.sign * pair[1].figures[self.objective].value)
         optima: list[dict[str, Any]] = []
         for outcome, it in bests:
             value = it.figures[self.objective].value

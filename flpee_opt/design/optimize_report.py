@@ -167,7 +167,15 @@ def register(app) -> None:
         """Gradient design optimisation: the design that maximises (or minimises) a cycle metric, the periodic
         cycle solved at every iterate with exact derivatives; optimum.yaml for --params."""
         from ..cli import echo_error
+        from ..cli_errors import InputError
 
+        problems = []
+        if starts is not None and not 1 <= starts <= 200:
+            problems.append(("--starts", "must be between 1 and 200", starts))
+        if not study.is_file():
+            problems.append(("STUDY", "no such file" if not study.exists() else "is not a file", study))
+        if problems:
+            raise InputError(problems, "invalid options of flpee optimize")
         try:
             code = optimize_command(study, out, starts, verify, plots, verbose, typer.echo)
         except DesignError as exc:
