@@ -3,7 +3,7 @@
 The study (default ``studies/optimize_u_power.yaml``) is solved three ways on this machine, one after the
 other in this process:
 
-* gradient: ``flpee_opt.design.optimize`` (the study's starts, SLSQP with the periodic cycle solved at
+* gradient: ``flpee_opt.design.optimizer`` (the study's starts, SLSQP with the periodic cycle solved at
   every iterate and exact derivatives);
 * TPE and CMA-ES (Optuna 300 trials each by default, seed 0, the baseline enqueued first): every trial is one
   ``CycleEvaluator.evaluate`` of a design drawn in the same design space; a trial's value is the objective
@@ -33,7 +33,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from flpee_opt.design.evaluator import CycleEvaluator  # noqa: E402
-from flpee_opt.design.optimize import build_optimizer, load_optimization  # noqa: E402
+from flpee_opt.design.optimizer import build_optimizer, load_optimization  # noqa: E402
 from flpee_opt.design.study import metric_value  # noqa: E402
 
 

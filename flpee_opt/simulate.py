@@ -159,7 +159,10 @@ class Simulator:
         if bookkeeping:
             f_aug = ca.vertcat(f_aug, engine.rates(xs, engine.u, engine.p))
         params = ca.vertcat(tau, engine.u, engine.p)
-        opts = {"abstol": self.atol, "reltol": self.rtol, "max_num_steps": 200000, "disable_internal_warnings": True}
+        # no CasADi warning per non-finite right-hand side (a trial design or a Newton trial state beyond a
+        # physical limit): the failure reaches the caller as a SimulationError with its message
+        opts = {"abstol": self.atol, "reltol": self.rtol, "max_num_steps": 200000, "disable_internal_warnings": True,
+                "show_eval_warnings": False}
         # dy/ds = tau f(y), s in [0, 1]: one integrator serves every step length tau
         dae = {"x": y, "p": params, "ode": tau * f_aug}
         self._dae, self._opts = dae, opts

@@ -622,7 +622,7 @@ def test_error_values_are_shown_like_engine_errors():
 
 
 # --------------------------------------------------------------------------------------------------
-# optimize (flpee_opt.design.optimize): options and study files, every case before any cycle is solved
+# optimize (flpee_opt.design.optimizer): options and study files, every case before any cycle is solved
 # --------------------------------------------------------------------------------------------------
 def _optimize_file(tmp_path, **changes):
     data = {"engine": str(U_ENGINE), "design": {"variables": {"diameter": {

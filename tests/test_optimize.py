@@ -1,4 +1,4 @@
-"""Gradient design optimisation (flpee_opt.design.figures, flpee_opt.design.optimize, ``flpee optimize``).
+"""Gradient design optimisation (flpee_opt.design.figures, flpee_opt.design.optimizer, ``flpee optimize``).
 
 References: the exact derivatives against central finite differences of solved cycles on the same mesh;
 the metrics against the cycle evaluator's; one-variable optima against a brute-force scan with the evaluator
@@ -19,7 +19,7 @@ from scipy.optimize import brentq
 
 import flpee_opt as fl
 from flpee_opt.design.figures import DesignFigures
-from flpee_opt.design.optimize import Constraint, DesignOptimizer, OptimizerOptions, load_optimization
+from flpee_opt.design.optimizer import Constraint, DesignOptimizer, OptimizerOptions, load_optimization
 from flpee_opt.design.space import DesignError, DesignSpace
 from flpee_opt.design.study import StudyFileError, metric_value
 
@@ -155,7 +155,7 @@ def _write(tmp_path: Path, edit) -> Path:
     (lambda d: d["constraints"].append({"metric": "stroke_m.nowhere", "min": "1 mm"}), "stroke_m.<name>"),
 ])
 def test_bad_study_files_name_the_field(tmp_path, edit, expected):
-    from flpee_opt.design.optimize import build_optimizer
+    from flpee_opt.design.optimizer import build_optimizer
 
     path = _write(tmp_path, edit)
     with pytest.raises((StudyFileError, DesignError)) as info:
@@ -208,7 +208,7 @@ def test_u_study_optimum_confirmed_by_time_stepping():
     """The shipped U study: the optimum by time-stepping to a periodic cycle (``flpee simulate
     --until-periodic`` semantics) within 0.5 % in net power, every clearance >= its 10 mm margin less
     0.1 mm of mesh error, stable."""
-    from flpee_opt.design.optimize import build_optimizer
+    from flpee_opt.design.optimizer import build_optimizer
 
     defn = load_optimization(STUDY)
     optimizer = build_optimizer(defn)

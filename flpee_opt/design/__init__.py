@@ -5,7 +5,7 @@
 * :mod:`.evaluator` - :class:`CycleEvaluator` (one design in, :class:`CycleMetrics` out; solvers and solved
   cycles kept across calls)
 * :mod:`.figures`   - cycle metrics with exact derivatives in the design variables (implicit-function theorem)
-* :mod:`.optimize`  - gradient design optimisation (:func:`optimize`, ``flpee optimize``); its result folder in
+* :mod:`.optimizer` - gradient design optimisation (:func:`optimize`, ``flpee optimize``); its result folder in
   :mod:`.optimize_report`
 * :mod:`.study`     - design studies from YAML study files with Optuna (:class:`Study`, ``flpee study``); the
   report in :mod:`.study_report`
@@ -22,7 +22,7 @@ from .space import (
                     load_design_spec,
                     space_from_file,
 )
-from .optimize import (
+from .optimizer import (
                        Constraint,
                        DesignOptimizer,
                        OptimizationResult,

@@ -19,7 +19,7 @@ import typer
 import yaml
 
 from ..results import ResultFolder, _clean, write_common, write_json, write_text
-from .optimize import OptimizationResult, build_optimizer, load_optimization
+from .optimizer import OptimizationResult, build_optimizer, load_optimization
 from .space import DesignError
 
 

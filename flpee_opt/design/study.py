@@ -1003,10 +1003,12 @@ def _storage_problem(url: str) -> str | None:
     return None
 
 
-def study_run_command(study_file: Path, out: Path | None, jobs: int, storage: str | None, quiet: bool, echo) -> int:
+def study_run_command(study_file: Path, out: Path | None, jobs: int, storage: str | None, quiet: bool, echo,
+                      refine: int = 0) -> int:
     from ..cli_errors import Options
 
     opts = Options("flpee study run")
+    opts.integer("--refine", refine, ge=0, le=100)
     opts.input_file("STUDY", study_file, "a design study file (YAML)")
     opts.output_dir("--out", out)
     opts.integer("--jobs", jobs, ge=1, le=256)
@@ -1022,6 +1024,14 @@ def study_run_command(study_file: Path, out: Path | None, jobs: int, storage: st
     if summary["finished"] < summary["n_trials"]:
         echo(f"note: {summary['finished']} of {summary['n_trials']} trials finished (timeout?); rerun the same "
              "command to continue")
+    if refine:
+        from .refine import refine_front
+
+        echo(f"refining {refine} Pareto design(s) with the gradient optimiser (epsilon-constraint) ...")
+        result = refine_front(study, refine, echo=echo)
+        if result["hypervolume_refined"] < result["hypervolume_sampled"] * (1 - 1e-9):
+            echo("warning: the refined front's hypervolume is below the sampled front's")
+            return 1
     return 0
 
 
@@ -1070,10 +1080,13 @@ def register(app) -> None:
             storage: Annotated[str | None, typer.Option(help="Optuna storage URL (default: the journal file "
                                                              "OUT/journal.log)")] = None,
             quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar (nor progress lines when "
-                                                                      "stdout is not a terminal)")] = False) -> None:
+                                                                      "stdout is not a terminal)")] = False,
+            refine: Annotated[int, typer.Option(help="Then refine K Pareto designs with the gradient optimiser "
+                                                     "(epsilon-constraint; refined.csv, refine.json, "
+                                                     "refined_<i>.yaml)")] = 0) -> None:
         """Run (or continue) a design study: every trial through the cycle evaluator; the report at the end."""
         try:
-            code = study_run_command(study, out, jobs, storage, quiet, typer.echo)
+            code = study_run_command(study, out, jobs, storage, quiet, typer.echo, refine)
         except DesignError as exc:
             _fail(exc)
         raise typer.Exit(code)

@@ -406,11 +406,12 @@ class DesignOptimizer:
         problem = anchor.problem
         t0 = time.perf_counter()
         w, status, iterations, ok = problem.solve_newton(p, anchor.collocation.w + tangent @ du, max_iter=8)
-        if not ok:
+        if not ok and float(np.max(np.abs(problem.residual(w, p)))) > NEARLY_CONVERGED:
             return None  # beyond the prediction's reach (typically: the event order changes)
         sol = problem.solve(p, w, method="newton")  # converged already: packs the solution
-        if not sol.success:
+        if not sol.success and sol.max_defect > NEARLY_CONVERGED:
             return None
+        sol.success = True
         result = PSSResult("cycle", "", self.engine, p, schedule=anchor.schedule, collocation=sol,
                            timings={"solve_s": time.perf_counter() - t0}, problem=problem)
         return finish(result, self.evaluator.options.pss)
@@ -423,21 +424,49 @@ class DesignOptimizer:
         if tangent is None:
             return None
         problem, solver = anchor.problem, self.evaluator.solver
-        x0 = np.asarray(problem._unpack(anchor.collocation.w + tangent @ du)[0])[:, 0]
         options = self.evaluator.options.pss
-        try:
-            sim = solver.lean_simulator(p)
-            run = sim.run(until_periodic=True, max_cycles=1, min_cycles=1, keep_cycles=1, x0=x0,
-                          u0=anchor.collocation.u[0], start_on_section=True, min_stroke=options.min_stroke)
-            result = solve_from_run(self.engine, p, sim, run, options, {}, run.cycles, solver.fine, method="newton")
+        predicted = np.asarray(problem._unpack(anchor.collocation.w + tangent @ du)[0])[:, 0]
+        sim = solver.lean_simulator(p)
+        # from the predicted cycle start; when the prediction lies beyond a physical limit (the tangent
+        # extrapolated past the cylinder head, a branch emptied), from the anchor's own cycle start
+        result = None
+        for x0 in (predicted, anchor.collocation.x0):
+            try:
+                run = sim.run(until_periodic=True, max_cycles=1, min_cycles=1, keep_cycles=1, x0=x0,
+                              u0=anchor.collocation.u[0], start_on_section=True, min_stroke=options.min_stroke)
+                result = self._from_run(sim, run, p)
+            except (SimulationError, ScheduleError, RuntimeError, np.linalg.LinAlgError):
+                continue
             if result.verdict == "cycle":
                 return result
-            # the simulated cycle is not periodic enough for Newton: one Newton step on the cycle map first
-            x_new, schedule = map_newton_step(self.engine, sim, run, p, options, solver.coarse)
-            return solve_from_schedule(self.engine, p, sim, schedule, x_new, options, {}, run.cycles, solver.fine,
-                                       method="newton")
-        except (SimulationError, ScheduleError, RuntimeError, np.linalg.LinAlgError):
-            return None
+        return result
+
+    def _from_run(self, sim, run, p: np.ndarray) -> PSSResult:
+        """Collocation (Newton) on the schedule of a simulated cycle; when Newton stalls near a cycle whose
+        events differ, on the schedule of one cycle simulated from where it stalled; else after one Newton
+        step on the cycle map."""
+        solver, options = self.evaluator.solver, self.evaluator.options.pss
+        result = _nearly(solve_from_run(self.engine, p, sim, run, options, {}, run.cycles, solver.fine,
+                                        method="newton"), options)
+        if result.verdict == "cycle":
+            return result
+        sol = result.collocation
+        if sol is not None and sol.max_defect < 1e-3:
+            # Newton stalled close to a cycle whose events differ from the simulated cycle's (a check valve
+            # in another regime at the cycle start): the schedule of one cycle simulated from there
+            try:
+                again = sim.run(until_periodic=True, max_cycles=1, min_cycles=1, keep_cycles=1, x0=sol.x0,
+                                u0=sol.u[0], start_on_section=True, min_stroke=options.min_stroke)
+                result = _nearly(solve_from_run(self.engine, p, sim, again, options, {}, again.cycles, solver.fine,
+                                                method="newton"), options)
+                if result.verdict == "cycle":
+                    return result
+            except (SimulationError, ScheduleError):
+                pass
+        # the simulated cycle is not periodic enough for Newton: one Newton step on the cycle map first
+        x_new, schedule = map_newton_step(self.engine, sim, run, p, options, solver.coarse)
+        return _nearly(solve_from_schedule(self.engine, p, sim, schedule, x_new, options, {}, run.cycles,
+                                           solver.fine, method="newton"), options)
 
     def _usable(self, result: PSSResult) -> bool:
         sol = result.collocation
@@ -745,6 +774,24 @@ class DesignOptimizer:
             out["net_power_difference"] = (s["net_power_w"] - reference.net_power_w) / abs(reference.net_power_w)
             out["period_difference"] = (s["period_s"] - reference.period_s) / reference.period_s
         return out
+
+
+#: max|g| at which a Newton solve that stalls (line search at the round-off floor of an ill-conditioned
+#: Jacobian) still counts as converged inside the optimiser: the collocation solution's own success
+#: threshold (``CollocationSolution.success``: defect < 1e-6); the objective's error is of order 1e-7
+NEARLY_CONVERGED = 1e-6
+
+
+def _nearly(result: PSSResult, options: PSSOptions) -> PSSResult:
+    """A collocation result that failed only because Newton stalled below :data:`NEARLY_CONVERGED` (and keeps
+    its schedule), finished as a cycle; any other result unchanged."""
+    sol = result.collocation
+    if (result.verdict != "failed" or sol is None or sol.max_defect > NEARLY_CONVERGED or result.schedule is None
+            or check_consistency(result.engine, result.schedule, sol)):
+        return result
+    sol.success = True
+    result.verdict = "cycle"
+    return finish(result, options)
 
 
 def _metric_of(metrics: CycleMetrics, metric: str, space: DesignSpace) -> float | None:
