@@ -23,6 +23,10 @@ from .shooting import ShootingNLP, measurement_rows
 from .statistics import normalised_inverse
 
 STICK_MARGIN = 1.0  # s
+# output steps of the simulations: half a sample period, at most 5 ms (was a quarter, at most 2.5 ms).  On the rigs
+# the same events, and the spline's positions at the samples within 1.4e-7 m (TUS1; 6.7e-8 m at 2.5 ms) of those
+# from 1.25 ms outputs, 5e-4 of the lidar noise; about 40 % faster, as the simulator's work per output step dominates
+OUTPUT_STEP, OUTPUT_PER_SAMPLE = 5e-3, 2
 CHUNK = 64  # output steps per CVODES call (Simulator's default: 8); crossings are still looked for at every output step
 FD_STEP = 1e-5  # relative forward-difference step of the scaled unknowns
 MAX_ITERATIONS = 8
@@ -93,7 +97,7 @@ class ExactModel:
         u0[:nvl] = rd.valve_open
         for c, col in enumerate(pb.column_names):
             u0[nvl + c] = 1.0 if x0[pb.state_names.index(f"{col}.v")] >= 0 else -1.0
-        step = output_step or min(2.5e-3, float(np.median(np.diff(rd.grid))) / 4)
+        step = output_step or min(OUTPUT_STEP, float(np.median(np.diff(rd.grid))) / OUTPUT_PER_SAMPLE)
         res = self.simulator(p).run(t_end=float(rd.grid[-1] - rd.grid[0]), x0=x0, u0=u0, output_step=step)
         if res.status == "stopped":
             raise SimulationError(f"record {rd.name!r}: {res.message}")
