@@ -80,7 +80,7 @@ def run_sampler(name: str, defn, space, engine, trials: int, seed: int) -> dict:
         p = check.p if check.valid else None
         bad = violation(metrics, p) if p is not None else 1.0
         value = metric_value(metrics, objective, space, p) if bad <= 0 else None
-        trial.set_user_attr("constraint", [bad])
+        trial.set_constraint("feasibility", bad)  # <= 0: feasible (Optuna's constraint API)
         score = value if value is not None else 0.0
         if value is not None:
             best = max(best, value) if maximize else min(best, value)
@@ -88,8 +88,7 @@ def run_sampler(name: str, defn, space, engine, trials: int, seed: int) -> dict:
         return score
 
     if name == "tpe":
-        sampler = optuna.samplers.TPESampler(seed=seed, n_startup_trials=20, multivariate=True,
-                                             constraints_func=lambda t: t.user_attrs["constraint"])
+        sampler = optuna.samplers.TPESampler(seed=seed, n_startup_trials=20, multivariate=True)
     else:
         sampler = optuna.samplers.CmaEsSampler(seed=seed)
     study = optuna.create_study(direction=direction, sampler=sampler)

@@ -177,24 +177,29 @@ def test_infeasible_start_is_reported_not_raised(engine):
 
 
 def test_cli_optimum_overlay_reproduces_through_flpee_pss(tmp_path):
-    """``flpee optimize`` on a two-variable study writes optimum.yaml; ``flpee pss --params`` on it gives the
-    confirmed objective (same 120-interval mesh) within 1e-6."""
+    """``flpee optimize`` on a two-variable study, two starts in two worker processes, writes optimum.yaml;
+    ``flpee pss --params`` on it gives the confirmed objective (same 120-interval mesh) within 1e-6; both
+    starts are reported and the history has the trials of both."""
     import json
 
     def edit(d):
         keep = ("admission_close_level", "exhaust_close_level")
         d["design"]["variables"] = {k: v for k, v in d["design"]["variables"].items() if k in keep}
-        d["starts"] = 1
+        d["starts"] = 2
     study = _write(tmp_path, edit)
     out = tmp_path / "opt"
     run = subprocess.run([sys.executable, "-m", "flpee_opt.cli", "optimize", str(study), "--out", str(out),
-                          "--no-plots"], capture_output=True, text=True, timeout=600)
+                          "--no-plots", "--jobs", "2"], capture_output=True, text=True, timeout=600)
     assert run.returncode == 0, run.stdout + run.stderr
     for name in ("optimum.yaml", "optimization.json", "history.csv", "comparison.csv", "model_resolved.yaml",
                  "run.json", "sensitivities.csv"):
         assert (out / name).is_file(), name
     report = json.loads((out / "optimization.json").read_text())
     assert report["confirmed"]["net_power_w"] > report["baseline"]["net_power_w"]
+    assert [s["index"] for s in report["starts"]] == [0, 1]
+    import pandas as pd
+
+    assert set(pd.read_csv(out / "history.csv")["start"]) == {0, 1}
     pss = subprocess.run([sys.executable, "-m", "flpee_opt.cli", "pss", str(ROOT / "models" / "u_engine.yaml"),
                           "--params", str(out / "optimum.yaml"), "--out", str(tmp_path / "pss")],
                          capture_output=True, text=True, timeout=600)

@@ -121,7 +121,7 @@ def write_result(result: OptimizationResult, optimizer, out: Path, study: Path |
 
 
 def optimize_command(study: Path, out: Path | None, starts: int | None, verify: bool, plots: bool, verbose: bool,
-                     echo) -> int:
+                     echo, jobs: int = 1) -> int:
     """Run the study and write the folder; 0 when the optimum is confirmed, 1 otherwise."""
     defn = load_optimization(study)
     optimizer = build_optimizer(defn)
@@ -133,7 +133,7 @@ def optimize_command(study: Path, out: Path | None, starts: int | None, verify: 
     with folder:
         echo(f"optimising {defn.spec.objective.metric} ({defn.spec.objective.direction}) of {defn.engine_path.name} "
              f"over {len(optimizer.space.variables)} variables from {n_starts} start(s) ...")
-        result = optimizer.run(n_starts, seed=defn.spec.seed)
+        result = optimizer.run(n_starts, seed=defn.spec.seed, jobs=jobs)
         write_result(result, optimizer, folder.path, study, plots)
         out_dir = folder.commit({"success": result.success, "message": result.message})
     echo(result.message)
@@ -159,6 +159,7 @@ def register(app) -> None:
                  out: Annotated[Path | None, typer.Option(help="Result folder (default results/<study name>)")] = None,
                  starts: Annotated[int | None, typer.Option(help="Starts of the multi-start (default: the study's)")]
                  = None,
+                 jobs: Annotated[int, typer.Option(help="Worker processes for the starts")] = 1,
                  verify: Annotated[bool, typer.Option("--verify", help="Confirm the optimum by time-stepping to a "
                                                                        "periodic cycle too")] = False,
                  plots: Annotated[bool, typer.Option(help="Write the plots")] = True,
@@ -172,12 +173,14 @@ def register(app) -> None:
         problems = []
         if starts is not None and not 1 <= starts <= 200:
             problems.append(("--starts", "must be between 1 and 200", starts))
+        if not 1 <= jobs <= 64:
+            problems.append(("--jobs", "must be between 1 and 64", jobs))
         if not study.is_file():
             problems.append(("STUDY", "no such file" if not study.exists() else "is not a file", study))
         if problems:
             raise InputError(problems, "invalid options of flpee optimize")
         try:
-            code = optimize_command(study, out, starts, verify, plots, verbose, typer.echo)
+            code = optimize_command(study, out, starts, verify, plots, verbose, typer.echo, jobs)
         except DesignError as exc:
             echo_error("error", str(exc))
             raise typer.Exit(2) from None

@@ -353,8 +353,12 @@ class DesignOptimizer:
 
     # ---- one trial design ------------------------------------------------------------------------------
     def _cycle(self, p: np.ndarray) -> tuple[PSSResult, str]:
-        """The cycle at ``p``, continued from the anchor (the last iterate's cycle), else by the pipeline
-        from the anchor's state (a new schedule)."""
+        """The cycle at ``p`` (the trial design ``self._trial_design``) and how it was found: Newton from the
+        tangent prediction of the nearest solved cycle of each schedule ('continuation'); else a schedule
+        re-derived from one simulated cycle ('re-derived schedule', 'new schedule (one cycle)'); else, for a
+        trial design farther than ``pipeline_distance`` from every solved cycle, the periodic solver's
+        pipeline from the nearest cycle's state ('pipeline', 'new schedule (pipeline)').  :class:`_TrialFailed`
+        when none gives a usable (stable, consistent) cycle."""
         u = self.space.to_unit(self._trial_design)
         nearest = sorted(self._anchors, key=lambda a: float(np.linalg.norm(a[0] - u)))
         self.cycle_solves += 1
@@ -391,8 +395,10 @@ class DesignOptimizer:
             return result, "pipeline"
         if result.verdict == "cycle":
             radius = result.spectral_radius
-            raise _TrialFailed(f"unstable cycle (spectral radius {radius:.4f} > {self.options.max_spectral_radius})"
-                               if radius is not None else "cycle without stability figures")
+            if radius is not None and radius >= self.options.max_spectral_radius:
+                raise _TrialFailed(f"unstable cycle (spectral radius {radius:.4f} >= "
+                                   f"{self.options.max_spectral_radius})")
+            raise _TrialFailed(f"a cycle that leaves its schedule or has no stability figures: {result.message}")
         raise _TrialFailed(f"{result.verdict}: {result.message}")
 
     def _predicted(self, anchor: PSSResult, tangent: np.ndarray | None, du: np.ndarray,
@@ -615,9 +621,11 @@ class DesignOptimizer:
         return outcome
 
     # ---- the study -----------------------------------------------------------------------------------------
-    def run(self, starts: int | list[dict[str, float]] = 1, seed: int = 0) -> OptimizationResult:
+    def run(self, starts: int | list[dict[str, float]] = 1, seed: int = 0, jobs: int = 1) -> OptimizationResult:
         """Optimise from ``starts`` designs (an int: the baseline and ``starts - 1`` Latin-hypercube designs;
-        or a list of designs).  Never raises for a bad design or a solver failure: the result says why."""
+        or a list of designs), the starts in ``jobs`` worker processes (forked from this one, so they share
+        its solvers' set-up; the best design is then re-solved here).  Never raises for a bad design or a
+        solver failure: the result says why."""
         self._reset_counters()
         t0 = time.perf_counter()
         baseline = self.space.baseline
@@ -628,11 +636,28 @@ class DesignOptimizer:
         base_metrics = self.evaluator.evaluate(baseline)
         base_result = self.evaluator.last_result if base_metrics.has_cycle else None
         outcomes, bests = [], []
-        for k, d in enumerate(designs):
-            outcome = self._run_start(k, d)
-            outcomes.append(outcome)
-            if outcome.feasible:
-                bests.append((outcome, self._best_of_start))
+        if jobs > 1 and len(designs) > 1:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor
+
+            global _FORKED
+            _FORKED = self
+            history, solves, changes, failed = [], self.cycle_solves, self.schedule_changes, self.failed_trials
+            with ProcessPoolExecutor(min(jobs, len(designs)), mp_context=mp.get_context("fork")) as pool:
+                for outcome, rows, counts in pool.map(_run_forked_start, list(enumerate(designs))):
+                    outcomes.append(outcome)
+                    history += rows
+                    solves, changes, failed = solves + counts[0], changes + counts[1], failed + counts[2]
+                    if outcome.feasible:
+                        bests.append((outcome, None))
+            _FORKED = None
+            self.history, self.cycle_solves, self.schedule_changes, self.failed_trials = history, solves, changes, failed
+        else:
+            for k, d in enumerate(designs):
+                outcome = self._run_start(k, d)
+                outcomes.append(outcome)
+                if outcome.feasible:
+                    bests.append((outcome, self._best_of_start))
         base_value = _metric_of(base_metrics, self.objective, self.space) if base_metrics.feasible else None
         result = OptimizationResult(
             success=False, message="", objective=self.objective, direction=self.direction, design={},
@@ -647,19 +672,21 @@ class DesignOptimizer:
             result.wall_time_s = time.perf_counter() - t0
             return result
         # by the objective itself (each start scales its SLSQP objective by its own start value)
-        bests.sort(key=lambda pair: self.sign * pair[1].figures[self.objective].value)
+        bests.sort(key=lambda pair: self.sign * pair[0].objective)
         optima: list[dict[str, Any]] = []
-        for outcome, it in bests:
-            value = it.figures[self.objective].value
-            if any(np.linalg.norm(it.u - np.asarray(o["u"])) < self.options.distinct_distance
+        for outcome, _ in bests:
+            value, u = outcome.objective, self.space.to_unit(outcome.design)
+            if any(np.linalg.norm(u - np.asarray(o["u"])) < self.options.distinct_distance
                    or abs(value - o["objective"]) <= 1e-4 * abs(o["objective"]) for o in optima):
                 for o in optima:
-                    if np.linalg.norm(it.u - np.asarray(o["u"])) < self.options.distinct_distance:
+                    if np.linalg.norm(u - np.asarray(o["u"])) < self.options.distinct_distance:
                         o["starts"].append(outcome.index)
                 continue
-            optima.append({"design": dict(it.design), "objective": value, "u": it.u.tolist(),
+            optima.append({"design": dict(outcome.design), "objective": value, "u": u.tolist(),
                            "starts": [outcome.index]})
         best_outcome, best = bests[0]
+        if best is None:  # solved in a worker process: the best design's cycle and figures again, here
+            best = self._regenerate(best_outcome)
         result.optima = optima
         result.design = dict(best.design)
         result.objective_value = best.figures[self.objective].value
@@ -684,6 +711,24 @@ class DesignOptimizer:
                           f"{best_outcome.status}; {len(optima)} distinct optimum(s) from {len(bests)} of "
                           f"{len(designs)} starts; {note}")
         return result
+
+    def _regenerate(self, outcome: StartOutcome) -> _Iterate:
+        """The iterate of a start's best design, solved again in this process (after parallel starts)."""
+        metrics = self.evaluator.evaluate(outcome.design)
+        if not metrics.feasible:
+            raise RuntimeError(f"the best design of start {outcome.index} gives {metrics.verdict} when solved again: "
+                               f"{metrics.message}")
+        result = self.evaluator.last_result
+        u = self.space.to_unit(outcome.design)
+        figures = self.figures.evaluate(result, outcome.design, self.metrics)
+        self._start_index = outcome.index
+        self._anchors, self._cache, self._best = [(u, result, self.figures.tangent)], None, None
+        self._reference = {m: figures[m].value for m in self.metrics}
+        self._objective_scale = max(abs(self._reference[self.objective]), 1e-12)
+        n = len(self.history)
+        it = self._iterate(u)
+        del self.history[n:]  # not a trial of the optimisation
+        return it
 
     def _kkt(self, it: _Iterate) -> tuple[list[dict[str, Any]], dict[str, float], float]:
         """Constraint values, multipliers and the relative KKT residual at ``it`` (module docstring).  A
@@ -774,6 +819,17 @@ class DesignOptimizer:
             out["net_power_difference"] = (s["net_power_w"] - reference.net_power_w) / abs(reference.net_power_w)
             out["period_difference"] = (s["period_s"] - reference.period_s) / reference.period_s
         return out
+
+
+_FORKED: DesignOptimizer | None = None  # the optimiser that forked the worker processes of parallel starts
+
+
+def _run_forked_start(job: tuple[int, dict[str, float]]) -> tuple[StartOutcome, list[dict[str, Any]], tuple]:
+    """One start in a worker process (forked: the optimiser is inherited, not pickled)."""
+    opt = _FORKED
+    opt._reset_counters()
+    outcome = opt._run_start(*job)
+    return outcome, opt.history, (opt.cycle_solves, opt.schedule_changes, opt.failed_trials)
 
 
 #: max|g| at which a Newton solve that stalls (line search at the round-off floor of an ill-conditioned
