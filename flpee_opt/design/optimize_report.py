@@ -145,8 +145,13 @@ def optimize_command(study: Path, out: Path | None, starts: int | None, verify: 
              f"{result.schedule_changes} schedule changes, {result.wall_time_s:.1f} s")
         if result.time_stepping:
             ts = result.time_stepping
-            echo(f"  time-stepping: {ts['net_power_w']:.6g} W ({ts['net_power_difference']:+.2e}), smallest clearance "
-                 f"{ts['min_clearance_m'] * 1e3:.2f} mm, {ts['cycles']} cycles")
+            if ts.get("net_power_w") is None:
+                echo(f"  time-stepping: {ts.get('message', ts.get('status'))}")
+            else:
+                echo(f"  time-stepping from the {ts['start']}: {ts['net_power_w']:.6g} W "
+                     f"({ts.get('net_power_difference', float('nan')):+.2e}), smallest clearance "
+                     f"{ts['min_clearance_m'] * 1e3:.2f} mm, {ts['cycles']} cycles" + (f" ({ts['note']})" if ts['note']
+                                                                                       else ""))
     echo(f"results in {out_dir}/")
     return 0 if result.success else 1
 

@@ -55,6 +55,7 @@ from scipy.optimize import minimize, nnls
 from ..config import format_pydantic_errors, read_yaml_mapping
 from ..model import Engine
 from ..periodic.pss import (
+    PeriodicSolver,
     PSSOptions,
     PSSResult,
     check_consistency,
@@ -697,7 +698,7 @@ class DesignOptimizer:
         result.confirmed = confirmed[0]
         result.result = confirmed[1]
         if self.options.verify_time_stepping:
-            result.time_stepping = self.time_stepping_check(best.result.p, confirmed[0])
+            result.time_stepping = self.time_stepping_check(best.result.p, confirmed[0], confirmed[1] or best.result)
         result.schedule_changes = self.schedule_changes
         result.cycle_solves = self.cycle_solves
         result.failed_trials = self.failed_trials
@@ -785,20 +786,39 @@ class DesignOptimizer:
         return values, bound_mult, residual
 
     def _confirm(self, it: _Iterate) -> tuple[CycleMetrics | None, PSSResult | None]:
-        """The optimum through the full pipeline on the mesh of ``flpee pss`` (``confirm_intervals``)."""
-        options = PSSOptions(n_intervals=self.options.confirm_intervals, ipopt=False)
-        evaluator = CycleEvaluator(self.engine, self.space, EvaluatorOptions(pss=options, warm_start=False))
-        metrics = evaluator.evaluate(it.design)
-        return metrics, evaluator.last_result
+        """The optimum through the periodic solver's pipeline on the mesh of ``flpee pss``
+        (``confirm_intervals``): from the optimum's own cycle state (a two-cycle warm-up, a new schedule and
+        mesh), and, if that gives no stable cycle, from the engine file's initial state."""
+        solver = PeriodicSolver(self.engine, PSSOptions(n_intervals=self.options.confirm_intervals, ipopt=False))
+        col = it.result.collocation
+        result = solver.solve(it.result.p, col.x0, col.u[0], on_section=True, warmup_cycles=2, fallback=False)
+        if result.verdict != "cycle" or result.stable is not True:
+            result = solver.solve(it.result.p, fallback=False)
+        return metrics_from_result(result, it.design), result
 
-    def time_stepping_check(self, p: np.ndarray, reference: CycleMetrics | None) -> dict[str, Any]:
-        """Time-stepping of the design to a periodic cycle (the engine's own simulator, as ``flpee simulate
-        --until-periodic``): its net power, period and smallest clearances against ``reference``."""
+    def time_stepping_check(self, p: np.ndarray, reference: CycleMetrics | None,
+                            cycle: PSSResult | None = None) -> dict[str, Any]:
+        """Time-stepping of the design to a periodic cycle with the engine's own simulator, as ``flpee simulate
+        --until-periodic``: from the engine file's initial state; if the start-up from there fails (a
+        branch emptied, the liquid at a cylinder head), from the start of ``cycle`` (the optimum's periodic
+        cycle), which the result's ``start`` says.  Its net power, period, efficiency and smallest
+        clearances, against ``reference``."""
         from ..simulate import Simulator
         from ..summary import cycle_summary
 
         t0 = time.perf_counter()
-        run = Simulator(self.engine, p).run(until_periodic=True)
+        sim = Simulator(self.engine, p)
+        start, note = "engine file's initial state", ""
+        try:
+            run = sim.run(until_periodic=True)
+        except SimulationError as exc:
+            if cycle is None or cycle.collocation is None:
+                return {"status": "failed", "message": f"time-stepping from the engine's initial state: {exc}",
+                        "converged": False, "wall_time_s": time.perf_counter() - t0}
+            note = f"the start-up from the engine file's initial state fails: {exc}"
+            start = "the optimum's periodic cycle"
+            run = sim.run(until_periodic=True, x0=cycle.collocation.x0, u0=cycle.collocation.u[0],
+                          start_on_section=True)
         s = cycle_summary(run)
         y = run.output_array()
         t_a = run.sections[-2][0] if len(run.sections) >= 2 else 0.0
@@ -812,9 +832,10 @@ class DesignOptimizer:
                     f"{base}.rest_level", p)
                 clear[f"head.{b.name}"] = float(h - rest - level.max())
                 clear[f"bottom.{b.name}"] = float(rest + level.min())
-        out = {"status": run.status, "converged": bool(run.converged), "cycles": run.cycles,
-               "wall_time_s": time.perf_counter() - t0, "net_power_w": s["net_power_w"], "period_s": s["period_s"],
-               "efficiency": s["efficiency"], "min_clearance_m": min(clear.values()), "clearances_m": clear}
+        out = {"status": run.status, "converged": bool(run.converged), "cycles": run.cycles, "start": start,
+               "note": note, "wall_time_s": time.perf_counter() - t0, "net_power_w": s["net_power_w"],
+               "period_s": s["period_s"], "efficiency": s["efficiency"], "min_clearance_m": min(clear.values()),
+               "clearances_m": clear}
         if reference is not None and reference.net_power_w and s["net_power_w"] is not None:
             out["net_power_difference"] = (s["net_power_w"] - reference.net_power_w) / abs(reference.net_power_w)
             out["period_difference"] = (s["period_s"] - reference.period_s) / reference.period_s

@@ -88,14 +88,15 @@ def refine_front(study, k: int, echo=print, verify: bool = True) -> dict[str, An
                 entry[f"refined.{m}"] = metric_value(best, m, space, result.parameters)
             entry.update({f"design.{n}": v for n, v in result.design.items()})
             if verify and result.parameters is not None:
-                ts = optimizer.time_stepping_check(result.parameters, best)
+                ts = optimizer.time_stepping_check(result.parameters, best, result.result)
                 for m in names:
                     if m in TIME_STEPPING_FIGURES and ts.get(m) is not None and entry.get(f"refined.{m}"):
                         entry[f"time_stepping.{m}"] = ts[m]
                         entry[f"time_stepping_difference.{m}"] = (ts[m] - entry[f"refined.{m}"]) / abs(
                             entry[f"refined.{m}"])
-                entry["time_stepping.min_clearance_m"] = ts["min_clearance_m"]
+                entry["time_stepping.min_clearance_m"] = ts.get("min_clearance_m")
                 entry["time_stepping.converged"] = ts["converged"]
+                entry["time_stepping.start"] = ts.get("start", ts.get("message"))
             overlay = {path: float(value) for path, value in space.fixed.items()}
             for v in space.variables:
                 for path in v.paths:

@@ -423,8 +423,14 @@ class PeriodicSolver:
                 break
             finally:
                 timings["map_steps_s"] = timings.get("map_steps_s", 0.0) + time.perf_counter() - t0
-            result = solve_from_schedule(engine, p, sim, schedule, x_new, options, timings, cycles, fine,
-                                         method="newton")
+            try:
+                result = solve_from_schedule(engine, p, sim, schedule, x_new, options, timings, cycles, fine,
+                                             method="newton")
+            except SimulationError as exc:
+                # the map step's state lies beyond a physical limit (a branch emptied, the liquid at a head):
+                # the step overshot; the robust path below continues from the last simulated cycle
+                first = f"map step {step + 1}: its state cannot be integrated ({exc})"
+                break
             if result.verdict == "cycle":
                 result.message += f" (warm-up of {cycles} cycles, {step + 1} map steps)"
                 if result.stable is not False:
@@ -438,8 +444,13 @@ class PeriodicSolver:
                 break  # simulating on from here would repeat the same cycle: take the robust path
             t0 = time.perf_counter()
             n_probe = options.death_probe_cycles if options.early_death else 1
-            nxt = sim.run(until_periodic=True, max_cycles=n_probe, min_cycles=n_probe, keep_cycles=n_probe, x0=x_new,
-                          u0=run.u_final, start_on_section=True, min_stroke=options.min_stroke)
+            try:
+                nxt = sim.run(until_periodic=True, max_cycles=n_probe, min_cycles=n_probe, keep_cycles=n_probe,
+                              x0=x_new, u0=run.u_final, start_on_section=True, min_stroke=options.min_stroke)
+            except SimulationError as exc:
+                first = f"map step {step + 1}: its state cannot be integrated ({exc})"
+                timings["warmup_s"] += time.perf_counter() - t0
+                break
             timings["warmup_s"] += time.perf_counter() - t0
             cycles += nxt.cycles
             if options.early_death:
