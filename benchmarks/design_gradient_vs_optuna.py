@@ -32,9 +32,9 @@ from _common import code_version  # benchmarks/ is on sys.path when run as a scr
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from flpee_opt.design.evaluator import CycleEvaluator  # noqa: E402
-from flpee_opt.design.optimizer import build_optimizer, load_optimization  # noqa: E402
-from flpee_opt.design.study import metric_value  # noqa: E402
+from flpee_opt.design.evaluator import CycleEvaluator
+from flpee_opt.design.optimizer import build_optimizer, load_optimization
+from flpee_opt.design.study import metric_value
 
 
 def _within(curve: list[tuple[float, int, float]], target: float, maximize: bool) -> tuple[float, int] | None:
@@ -117,9 +117,8 @@ def main() -> int:
     opt = result.objective_value
     target = opt * (1 - 5e-3) if maximize else opt * (1 + 5e-3)
     # the gradient's own curve: its history (every cycle solve), best feasible so far
-    curve, best, n = [], -math.inf if maximize else math.inf, 0
-    for row in result.history:
-        n += 1
+    curve, best = [], -math.inf if maximize else math.inf
+    for n, row in enumerate(result.history, start=1):
         value = row.get(defn.spec.objective.metric)
         if row.get("status") != "failed" and value is not None and row.get("violation", 1) <= 1e-6:
             best = max(best, value) if maximize else min(best, value)

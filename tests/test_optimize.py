@@ -12,14 +12,13 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 import yaml
 from scipy.optimize import brentq
 
 import flpee_opt as fl
 from flpee_opt.design.figures import DesignFigures
-from flpee_opt.design.optimizer import Constraint, DesignOptimizer, OptimizerOptions, load_optimization
+from flpee_opt.design.optimizer import Constraint, DesignOptimizer, load_optimization
 from flpee_opt.design.space import DesignError, DesignSpace
 from flpee_opt.design.study import StudyFileError, metric_value
 
@@ -189,7 +188,7 @@ def test_cli_optimum_overlay_reproduces_through_flpee_pss(tmp_path):
     study = _write(tmp_path, edit)
     out = tmp_path / "opt"
     run = subprocess.run([sys.executable, "-m", "flpee_opt.cli", "optimize", str(study), "--out", str(out),
-                          "--no-plots", "--jobs", "2"], capture_output=True, text=True, timeout=600)
+                          "--no-plots", "--jobs", "2"], capture_output=True, text=True, timeout=600, check=False)
     assert run.returncode == 0, run.stdout + run.stderr
     for name in ("optimum.yaml", "optimization.json", "history.csv", "comparison.csv", "model_resolved.yaml",
                  "run.json", "sensitivities.csv"):
@@ -202,7 +201,7 @@ def test_cli_optimum_overlay_reproduces_through_flpee_pss(tmp_path):
     assert set(pd.read_csv(out / "history.csv")["start"]) == {0, 1}
     pss = subprocess.run([sys.executable, "-m", "flpee_opt.cli", "pss", str(ROOT / "models" / "u_engine.yaml"),
                           "--params", str(out / "optimum.yaml"), "--out", str(tmp_path / "pss")],
-                         capture_output=True, text=True, timeout=600)
+                         capture_output=True, text=True, timeout=600, check=False)
     assert pss.returncode == 0, pss.stdout + pss.stderr
     summary = json.loads((tmp_path / "pss" / "summary.json").read_text())
     assert summary["net_power_w"] == pytest.approx(report["confirmed"]["net_power_w"], rel=1e-6)

@@ -27,7 +27,7 @@ def test_refined_front_dominates_and_is_confirmed_by_time_stepping(tmp_path):
     study.write_text(yaml.safe_dump(data))
     out = tmp_path / "out"
     run = subprocess.run([sys.executable, "-m", "flpee_opt.cli", "study", "run", str(study), "--out", str(out), "-q",
-                          "--refine", "1"], capture_output=True, text=True, timeout=900)
+                          "--refine", "1"], capture_output=True, text=True, timeout=900, check=False)
     assert run.returncode == 0, run.stdout + run.stderr
     assert "WARNING" not in run.stdout + run.stderr  # no CasADi warning per failed trial integration
     summary = json.loads((out / "refine.json").read_text())

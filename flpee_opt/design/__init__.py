@@ -12,6 +12,14 @@
 """
 
 from .evaluator import VERDICTS, CycleEvaluator, CycleMetrics, EvaluatorOptions, metrics_from_result
+from .optimizer import (
+                    Constraint,
+                    DesignOptimizer,
+                    OptimizationResult,
+                    OptimizerOptions,
+                    load_optimization,
+                    optimize,
+)
 from .space import (
                     DesignCheck,
                     DesignError,
@@ -22,17 +30,30 @@ from .space import (
                     load_design_spec,
                     space_from_file,
 )
-from .optimizer import (
-                       Constraint,
-                       DesignOptimizer,
-                       OptimizationResult,
-                       OptimizerOptions,
-                       load_optimization,
-                       optimize,
-)
 from .study import Study, StudyFileError, StudySpec, load_study
 
-__all__ = ["VERDICTS", "Constraint", "CycleEvaluator", "DesignOptimizer", "OptimizationResult", "OptimizerOptions",
-           "load_optimization", "optimize", "CycleMetrics", "DesignCheck", "DesignError", "DesignSpace",
-           "DesignSpaceSpec", "DesignVariable", "EvaluatorOptions", "Study", "StudyFileError", "StudySpec",
-           "VariableSpec", "load_design_spec", "load_study", "metrics_from_result", "space_from_file"]
+__all__ = [
+                    "VERDICTS",
+                    "Constraint",
+                    "CycleEvaluator",
+                    "CycleMetrics",
+                    "DesignCheck",
+                    "DesignError",
+                    "DesignOptimizer",
+                    "DesignSpace",
+                    "DesignSpaceSpec",
+                    "DesignVariable",
+                    "EvaluatorOptions",
+                    "OptimizationResult",
+                    "OptimizerOptions",
+                    "Study",
+                    "StudyFileError",
+                    "StudySpec",
+                    "VariableSpec",
+                    "load_design_spec",
+                    "load_optimization",
+                    "load_study",
+                    "metrics_from_result",
+                    "optimize",
+                    "space_from_file",
+]

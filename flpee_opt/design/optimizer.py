@@ -412,7 +412,7 @@ class DesignOptimizer:
             return None
         problem = anchor.problem
         t0 = time.perf_counter()
-        w, status, iterations, ok = problem.solve_newton(p, anchor.collocation.w + tangent @ du, max_iter=8)
+        w, _status, _iterations, ok = problem.solve_newton(p, anchor.collocation.w + tangent @ du, max_iter=8)
         if not ok and float(np.max(np.abs(problem.residual(w, p)))) > NEARLY_CONVERGED:
             return None  # beyond the prediction's reach (typically: the event order changes)
         sol = problem.solve(p, w, method="newton")  # converged already: packs the solution
