@@ -49,10 +49,9 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field
 from scipy.optimize import minimize, nnls
 
-from ..config import format_pydantic_errors, read_yaml_mapping
 from ..model import Engine
 from ..periodic.pss import (
     PeriodicSolver,
@@ -69,7 +68,14 @@ from ..simulate import SimulationError
 from .evaluator import CycleEvaluator, CycleMetrics, EvaluatorOptions, metrics_from_result
 from .figures import ALONG, DesignFigures, Figure, metric_problem
 from .space import DesignError, DesignSpace, DesignSpaceSpec
-from .study import ConstraintSpec, ObjectiveSpec, StudyFileError, metric_dimension
+from .study import (
+    ConstraintSpec,
+    ObjectiveSpec,
+    StudyFileError,
+    constraint_bounds,
+    metric_dimension,
+    read_study_file,
+)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -174,29 +180,8 @@ def load_optimization(path: str | Path) -> OptimizationDefinition:
     field, the value and what is allowed (metrics without an exact derivative included, once the engine is
     known: :func:`build_optimizer`)."""
     path = Path(path)
-    raw = read_yaml_mapping(path, what="optimisation study file", error=StudyFileError)
-    try:
-        spec = OptimizeSpec.model_validate(raw)
-    except ValidationError as exc:
-        raise StudyFileError(format_pydantic_errors(raw, exc, f"invalid optimisation study file {path}")) from None
-    errors: list[str] = []
-    engine_path = (path.parent / spec.engine).resolve()
-    if not engine_path.is_file():
-        errors.append(f"engine: no such engine file {str(engine_path)!r} (the path is relative to the study file) "
-                      f"(got {spec.engine!r})")
-    constraints = []
-    for i, c in enumerate(spec.constraints):
-        if c.min is None and c.max is None:
-            errors.append(f"constraints.[{i}] ({c.metric}): give min, max or both")
-            continue
-        try:
-            lo, hi = c.bounds()
-        except Exception as exc:  # noqa: BLE001 - a unit error, named with its field
-            errors.append(f"constraints.[{i}] ({c.metric}): {exc} (a {metric_dimension(c.metric)})")
-            continue
-        if lo is not None and hi is not None and lo > hi:
-            errors.append(f"constraints.[{i}] ({c.metric}): min {c.min!r} is above max {c.max!r}")
-        constraints.append(Constraint(c.metric, lo, hi))
+    spec, engine_path, errors = read_study_file(path, OptimizeSpec, "optimisation study file")
+    constraints = [Constraint(metric, lo, hi) for metric, lo, hi in constraint_bounds(spec.constraints, errors)]
     if errors:
         raise StudyFileError(f"invalid optimisation study file {path}:\n" + "\n".join(f"  - {e}" for e in errors))
     return OptimizationDefinition(spec, path, engine_path, spec.name or path.stem, constraints)
@@ -204,17 +189,9 @@ def load_optimization(path: str | Path) -> OptimizationDefinition:
 
 def build_optimizer(defn: OptimizationDefinition) -> DesignOptimizer:
     """The optimiser of a study file: its engine, design space, objective and constraints."""
-    from ..config import ModelError, load_model
-    from ..model import build_engine
+    from .study import build_space
 
-    try:
-        engine = build_engine(load_model(defn.engine_path))
-    except ModelError as exc:
-        raise StudyFileError(f"{defn.path}: engine: {exc}") from None
-    try:
-        space = DesignSpace.from_spec(engine, defn.spec.design)
-    except DesignError as exc:
-        raise StudyFileError(f"{defn.path}: design: {exc}") from None
+    engine, space = build_space(defn)
     try:
         return DesignOptimizer(engine, space, defn.spec.objective.metric, defn.spec.objective.direction,
                                defn.constraints, defn.options())

@@ -197,23 +197,28 @@ class StudyDefinition:
         return [o.metric for o in self.spec.objectives]
 
 
-def load_study(path: str | Path) -> StudyDefinition:
-    """Read and validate a study file; every problem is a :class:`StudyFileError` naming the field."""
-    path = Path(path)
-    raw = read_yaml_mapping(path, what="study file", error=StudyFileError)
+def read_study_file(path: Path, schema: type[BaseModel], what: str) -> tuple[Any, Path, list[str]]:
+    """A design or optimisation study file validated by ``schema``: (spec, engine path, problems so far).
+    Shared by :func:`load_study` and :func:`~flpee_opt.design.optimizer.load_optimization`."""
+    raw = read_yaml_mapping(path, what=what, error=StudyFileError)
     try:
-        spec = StudySpec.model_validate(raw)
+        spec = schema.model_validate(raw)
     except ValidationError as exc:
-        raise StudyFileError(format_pydantic_errors(raw, exc, f"invalid study file {path}")) from None
+        raise StudyFileError(format_pydantic_errors(raw, exc, f"invalid {what} {path}")) from None
     errors: list[str] = []
     engine_path = (path.parent / spec.engine).resolve()
     if not engine_path.is_file():
         errors.append(f"engine: no such engine file {str(engine_path)!r} (the path is relative to the study file) "
                       f"(got {spec.engine!r})")
-    timeout = _seconds(spec.timeout, "timeout", errors)
-    trial_timeout = _seconds(spec.trial_timeout, "trial_timeout", errors)
+    return spec, engine_path, errors
+
+
+def constraint_bounds(constraints: list[ConstraintSpec], errors: list[str]) -> list[tuple[str, float | None,
+                                                                                          float | None]]:
+    """(metric, SI lower, SI upper) of each constraint; problems (no bound, a unit of the wrong kind, min above
+    max) appended to ``errors`` naming the constraint."""
     bounds = []
-    for i, c in enumerate(spec.constraints):
+    for i, c in enumerate(constraints):
         if c.min is None and c.max is None:
             errors.append(f"constraints.[{i}] ({c.metric}): give min, max or both")
             continue
@@ -225,6 +230,16 @@ def load_study(path: str | Path) -> StudyDefinition:
         if lo is not None and hi is not None and lo > hi:
             errors.append(f"constraints.[{i}] ({c.metric}): min {c.min!r} is above max {c.max!r}")
         bounds.append((c.metric, lo, hi))
+    return bounds
+
+
+def load_study(path: str | Path) -> StudyDefinition:
+    """Read and validate a study file; every problem is a :class:`StudyFileError` naming the field."""
+    path = Path(path)
+    spec, engine_path, errors = read_study_file(path, StudySpec, "study file")
+    timeout = _seconds(spec.timeout, "timeout", errors)
+    trial_timeout = _seconds(spec.trial_timeout, "trial_timeout", errors)
+    bounds = constraint_bounds(spec.constraints, errors)
     metrics = [o.metric for o in spec.objectives]
     if len(set(metrics)) != len(metrics):
         errors.append(f"objectives: a metric appears twice ({metrics})")
