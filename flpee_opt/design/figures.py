@@ -170,7 +170,8 @@ class CycleFigures:
         p = np.asarray(sol.p_nlp if sol.p_nlp is not None else sol.p, dtype=float)
         g_dir, r_dir = self._functions(dp_du.shape[1])
         _, data = problem._evaluate(w, p)
-        dw_du = problem._solve_jacobian(data, -np.asarray(g_dir(w, p, dp_du)))
+        # with the tie's derivative where a friction frequency is tied to the period (solve_tied)
+        dw_du = problem.solve_tied(data, -np.asarray(g_dir(w, p, dp_du)), w, p)
         r, dr_du = r_dir(w, p, dp_du, dw_du)
         return np.asarray(r).ravel(), np.asarray(dr_du), dw_du
 

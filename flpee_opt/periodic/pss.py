@@ -683,10 +683,12 @@ def finish(result: PSSResult, options: PSSOptions) -> PSSResult:
     if options.shooting_check or (options.floquet and not sol.multipliers.size):
         t0 = time.perf_counter()
         shooting = CycleShooting(engine, schedule)
-        result.shooting = shooting.solve(sol.x0, sol.durations, p, tol=1e-8, max_iter=3)
+        # the parameters of the solved cycle (with a frequency tied to the period, the tied value)
+        p_cycle = sol.p
+        result.shooting = shooting.solve(sol.x0, sol.durations, p_cycle, tol=1e-8, max_iter=3)
         if not result.shooting.success and options.floquet:
             z = np.concatenate([sol.x0, sol.durations / shooting.T_ref])
-            result.shooting.monodromy, result.shooting.multipliers = shooting.floquet(z, p)
+            result.shooting.monodromy, result.shooting.multipliers = shooting.floquet(z, p_cycle)
         timings["shooting_s"] = time.perf_counter() - t0
     result.verdict = "cycle"
     result.message = (f"periodic cycle: {sol.period * 1e3:.4g} ms, {sol.solver} {sol.status} in {sol.iterations} "
