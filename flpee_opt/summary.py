@@ -58,6 +58,12 @@ def balance_residuals(result: SimulationResult) -> dict[str, float]:
             "mass_change_kg": m1 - m0, "energy_change_j": e1 - e0}
 
 
+def is_heat_source(engine, chamber: str, p) -> bool:
+    """A walled gas space whose wall is hotter than the ambient: its heat counts as heat input (the rest is
+    heat rejected).  The one rule of the summary, the sensitivities and the design figures."""
+    return engine.param_value(f"chambers.{chamber}.wall.temperature", p) > engine.param_value("ambient.temperature", p)
+
+
 def cycle_summary(result: SimulationResult) -> dict[str, Any]:
     """Summary of the last complete cycle of ``result`` (keys as in ``summary.json``)."""
     engine = result.engine
@@ -81,13 +87,12 @@ def cycle_summary(result: SimulationResult) -> dict[str, Any]:
     period = t_b - t_a
     dq = q_b - q_a
     rate = {s.name: dq[i] / period for i, s in enumerate(engine.rate_signals)}
-    ambient_t = engine.param_value("ambient.temperature", result.p)
     heat_in, heat_out = 0.0, 0.0
     for chamber in config.chambers:
         if chamber.wall is None:
             continue
         q = rate[f"{chamber.name}.heat"]
-        if engine.param_value(f"chambers.{chamber.name}.wall.temperature", result.p) > ambient_t:
+        if is_heat_source(engine, chamber.name, result.p):
             heat_in += q
         else:
             heat_out += q

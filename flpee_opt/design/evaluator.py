@@ -248,6 +248,21 @@ class CycleEvaluator:
         return result
 
 
+def clearances(engine: Engine, p: np.ndarray, y: np.ndarray) -> tuple[dict[str, float], dict[str, float]]:
+    """The smallest distance (m) over the samples ``y`` (outputs, one cycle) between each branch's liquid
+    level and its cylinder head, and its branch bottom: cylinder_height - rest_level - max(level) and
+    rest_level + min(level)."""
+    head, bottom = {}, {}
+    for column in engine.config.columns:
+        for branch in column.branches:
+            level = y[:, engine.output_index(f"{branch.name}.level")]
+            height = engine.param_value(f"columns.{column.name}.branches.{branch.name}.cylinder_height", p)
+            rest = engine.param_value(f"columns.{column.name}.branches.{branch.name}.rest_level", p)
+            head[branch.name] = float(height - rest - level.max())
+            bottom[branch.name] = float(rest + level.min())
+    return head, bottom
+
+
 def metrics_from_result(result: PSSResult, design: dict[str, float] | None = None) -> CycleMetrics:
     """:class:`CycleMetrics` of a periodic-solver result (the same figures as ``summary.json``)."""
     design = dict(design or {})
@@ -265,16 +280,7 @@ def metrics_from_result(result: PSSResult, design: dict[str, float] | None = Non
         return CycleMetrics("solver_failed", result.message, design=design, timings_s=timings,
                             method=solver_info["method"], iterations=solver_info["iterations"])
     s = result.summary()
-    engine, p, cycle = result.engine, result.p, result.cycle
-    y = cycle.output_array()
-    head, bottom = {}, {}
-    for column in engine.config.columns:
-        for branch in column.branches:
-            level = y[:, engine.output_index(f"{branch.name}.level")]
-            height = engine.param_value(f"columns.{column.name}.branches.{branch.name}.cylinder_height", p)
-            rest = engine.param_value(f"columns.{column.name}.branches.{branch.name}.rest_level", p)
-            head[branch.name] = float(height - rest - level.max())
-            bottom[branch.name] = float(rest + level.min())
+    head, bottom = clearances(result.engine, result.p, result.cycle.output_array())
     stable = result.stable
     verdict = "stable_cycle" if stable is not False else "unstable_cycle"
     message = result.message if stable is not None else result.message + " (stability not computed)"
@@ -292,4 +298,4 @@ def metrics_from_result(result: PSSResult, design: dict[str, float] | None = Non
         timings_s=timings)
 
 
-__all__ = ["VERDICTS", "CycleEvaluator", "CycleMetrics", "EvaluatorOptions", "metrics_from_result"]
+__all__ = ["VERDICTS", "CycleEvaluator", "CycleMetrics", "EvaluatorOptions", "clearances", "metrics_from_result"]

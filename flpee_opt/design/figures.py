@@ -34,6 +34,7 @@ import numpy as np
 from ..model import Engine
 from ..periodic.collocation import CollocationProblem
 from ..periodic.pss import PSSResult
+from ..summary import is_heat_source
 from .space import DesignSpace
 
 #: scalar metrics of the cycle with exact derivatives
@@ -112,7 +113,6 @@ class CycleFigures:
 
     def __init__(self, problem: CollocationProblem) -> None:
         engine = problem.engine
-        self.engine = engine
         sym = problem._sym
         w, P, q = sym["w"], sym["P"], sym["q_cycle"]
         X, XC, _theta, _Z = problem._unpack(w)
@@ -143,7 +143,6 @@ class CycleFigures:
             self.slices[name] = slice(start, start + self.n_points)
             start += self.n_points
         r = ca.vertcat(*scalars, *[ca.vec(v) for v in rows.values()])
-        self.n_scalars = len(scalars)
         # forward directional derivatives, one direction per design variable (n_u of them, a few): cheaper
         # than the full Jacobians in w (thousands of columns) and p (every parameter)
         self._w, self._P, self._r, self._g = w, P, r, sym["g"]
@@ -209,9 +208,7 @@ class DesignFigures:
         r, dr, self.tangent = cf.evaluate(result, S)
         wp, wg, period, mass = r[:4]
         d_wp, d_wg, d_period, d_mass = dr[:4]
-        ambient = engine.param_value("ambient.temperature", p)
-        hot = [k for k, c in enumerate(cf.walls)
-               if engine.param_value(f"chambers.{c}.wall.temperature", p) > ambient]
+        hot = [k for k, c in enumerate(cf.walls) if is_heat_source(engine, c, p)]
         heat = float(sum(r[4 + k] for k in hot))
         d_heat = sum((dr[4 + k] for k in hot), np.zeros(dr.shape[1]))
         work, d_work = wp + wg, d_wp + d_wg

@@ -23,15 +23,6 @@ from .optimizer import OptimizationResult, build_optimizer, load_optimization
 from .space import DesignError
 
 
-def overlay(result: OptimizationResult, space) -> dict[str, float]:
-    """The optimum as parameter paths (every path of every variable, and the space's fixed values)."""
-    out = {path: float(value) for path, value in space.fixed.items()}
-    for v in space.variables:
-        for path in v.paths:
-            out[path] = float(result.design[v.name])
-    return out
-
-
 def comparison_rows(result: OptimizationResult) -> list[dict[str, Any]]:
     """Baseline against optimum: every design variable and scalar metric."""
     rows = []
@@ -98,7 +89,7 @@ def write_result(result: OptimizationResult, optimizer, out: Path, study: Path |
         header = (f"# optimum of {study.name if study else 'a design optimisation'}: {result.objective} "
                   f"{result.objective_value:.6g} (baseline {result.baseline_value})\n"
                   f"# use with: flpee pss {engine.source or 'ENGINE'} --params optimum.yaml\n")
-        write_text(out / "optimum.yaml", header + yaml.safe_dump({"parameters": overlay(result, space)},
+        write_text(out / "optimum.yaml", header + yaml.safe_dump({"parameters": space.overlay(result.design)},
                                                                   sort_keys=False))
     data = result.to_dict()
     data["study"] = str(study) if study else None
@@ -194,4 +185,4 @@ def register(app) -> None:
         raise typer.Exit(code)
 
 
-__all__ = ["comparison_rows", "optimize_command", "overlay", "register", "write_result"]
+__all__ = ["comparison_rows", "optimize_command", "register", "write_result"]

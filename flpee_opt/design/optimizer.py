@@ -65,7 +65,7 @@ from ..periodic.pss import (
 )
 from ..periodic.schedule import ScheduleError
 from ..simulate import SimulationError
-from .evaluator import CycleEvaluator, CycleMetrics, EvaluatorOptions, metrics_from_result
+from .evaluator import CycleEvaluator, CycleMetrics, EvaluatorOptions, clearances, metrics_from_result
 from .figures import ALONG, DesignFigures, Figure, metric_problem
 from .space import DesignError, DesignSpace, DesignSpaceSpec
 from .study import (
@@ -275,6 +275,7 @@ class _Iterate:
     df: np.ndarray
     c: np.ndarray
     dc: np.ndarray
+    owners: list[tuple[int, float]]  # per row of c: the constraint's index and the row's scale
     how: str
 
     @property
@@ -355,10 +356,7 @@ class DesignOptimizer:
         solver = self.evaluator.solver
         result = self._rescheduled(anchor, tangent, u - u_a, p)
         if result is not None and self._usable(result):
-            if result.schedule.structure_key() != anchor.schedule.structure_key():
-                self.schedule_changes += 1
-                return result, "new schedule (one cycle)"
-            return result, "re-derived schedule"
+            return result, self._schedule_note(result, anchor, "one cycle")
         if float(np.linalg.norm(u - u_a)) < self.options.pipeline_distance:
             # close to a solved cycle, the prediction and the re-derived schedule both failed: typically two
             # events about to coincide (a phase of vanishing duration), where the pipeline fails too
@@ -367,10 +365,7 @@ class DesignOptimizer:
         col = anchor.collocation
         result = solver.solve(p, col.x0, col.u[0], on_section=True, warmup_cycles=2, fallback=False)
         if result.verdict == "cycle" and self._usable(result):
-            if result.schedule.structure_key() != anchor.schedule.structure_key():
-                self.schedule_changes += 1
-                return result, "new schedule (pipeline)"
-            return result, "pipeline"
+            return result, self._schedule_note(result, anchor, "pipeline")
         if result.verdict == "cycle":
             radius = result.spectral_radius
             if radius is not None and radius >= self.options.max_spectral_radius:
@@ -378,6 +373,14 @@ class DesignOptimizer:
                                    f"{self.options.max_spectral_radius})")
             raise _TrialFailed(f"a cycle that leaves its schedule or has no stability figures: {result.message}")
         raise _TrialFailed(f"{result.verdict}: {result.message}")
+
+    def _schedule_note(self, result: PSSResult, anchor: PSSResult, how: str) -> str:
+        """How a cycle off the anchor's schedule was found ('new schedule (<how>)', counted in
+        ``schedule_changes``; '<how>' when its schedule has the anchor's structure)."""
+        if result.schedule.structure_key() == anchor.schedule.structure_key():
+            return "re-derived schedule" if how == "one cycle" else how
+        self.schedule_changes += 1
+        return f"new schedule ({how})"
 
     def _predicted(self, anchor: PSSResult, tangent: np.ndarray | None, du: np.ndarray,
                    p: np.ndarray) -> PSSResult | None:
@@ -461,10 +464,10 @@ class DesignOptimizer:
         radius = result.spectral_radius
         return radius is not None and radius < self.options.max_spectral_radius
 
-    def _rows(self, figures: dict[str, Figure]) -> tuple[np.ndarray, np.ndarray]:
-        """Scaled constraint rows c >= 0 and their gradients."""
-        cs, dcs = [], []
-        for con in self.constraints:
+    def _rows(self, figures: dict[str, Figure]) -> tuple[np.ndarray, np.ndarray, list[tuple[int, float]]]:
+        """Scaled constraint rows c >= 0, their gradients, and each row's constraint (index) and scale."""
+        cs, dcs, owners = [], [], []
+        for k, con in enumerate(self.constraints):
             fig = figures[con.metric]
             head = con.metric.partition(".")[0]
             scale = _ROW_SCALE.get(metric_dimension(con.metric))
@@ -479,15 +482,15 @@ class DesignOptimizer:
                 # of rows whatever the mesh); the extreme of the whole metric otherwise
                 if along and ((sense > 0 and fig.extreme == "min") or (sense < 0 and fig.extreme == "max")):
                     values, grads = fig.extremes()
-                    cs.append(sense * (values - bound) / s)
-                    dcs.append(sense * grads / s)
                 else:
-                    cs.append(np.array([sense * (fig.value - bound) / s]))
-                    dcs.append(sense * fig.value_gradient[None, :] / s)
+                    values, grads = np.array([fig.value]), fig.value_gradient[None, :]
+                cs.append(sense * (values - bound) / s)
+                dcs.append(sense * grads / s)
+                owners += [(k, s)] * values.size
         n = len(self.space.variables)
         if not cs:
-            return np.zeros(0), np.zeros((0, n))
-        return np.concatenate(cs), np.vstack(dcs)
+            return np.zeros(0), np.zeros((0, n)), []
+        return np.concatenate(cs), np.vstack(dcs), owners
 
     def _iterate(self, u: np.ndarray) -> _Iterate:
         key = np.asarray(u, dtype=float).round(15).tobytes()
@@ -515,8 +518,8 @@ class DesignOptimizer:
         obj = figures[self.objective]
         f = self.sign * obj.value / self._objective_scale
         df = self.sign * obj.value_gradient / self._objective_scale
-        c, dc = self._rows(figures)
-        it = _Iterate(u, design, result, figures, f, df, c, dc, how)
+        c, dc, owners = self._rows(figures)
+        it = _Iterate(u, design, result, figures, f, df, c, dc, owners, how)
         self._anchors.append((u, result, self.figures.tangent))
         self._cache = (key, it)
         row.update({"status": how, self.objective: obj.value, "violation": it.violation,
@@ -532,6 +535,17 @@ class DesignOptimizer:
         return it
 
     # ---- one start ---------------------------------------------------------------------------------------
+    def _begin(self, result: PSSResult, design: dict[str, float]) -> np.ndarray:
+        """Start from the solved cycle ``result`` of ``design``: it is the only anchor, nothing cached, no best
+        yet, and the start's metric values scale the objective and the constraint rows.  Returns its point
+        of the unit cube."""
+        u = self.space.to_unit(design)
+        figures = self.figures.evaluate(result, design, self.metrics)
+        self._anchors, self._cache, self._best = [(u, result, self.figures.tangent)], None, None
+        self._reference = {m: figures[m].value for m in self.metrics}
+        self._objective_scale = max(abs(self._reference[self.objective]), 1e-12)
+        return u
+
     def _run_start(self, index: int, start: dict[str, float]) -> StartOutcome:
         """SLSQP from ``start`` in a sequence of trust boxes (module docstring): a box of half width
         ``trust_radius`` around the current best design; a run that ends on the box's edge moves the box
@@ -545,12 +559,7 @@ class DesignOptimizer:
             outcome.status = f"skipped: {metrics.verdict} ({metrics.message})"
             outcome.wall_time_s = time.perf_counter() - t0
             return outcome
-        result = self.evaluator.last_result
-        u = self.space.to_unit(start)
-        figures = self.figures.evaluate(result, start, self.metrics)
-        self._anchors, self._cache, self._best = [(u, result, self.figures.tangent)], None, None
-        self._reference = {m: figures[m].value for m in self.metrics}
-        self._objective_scale = max(abs(self._reference[self.objective]), 1e-12)
+        u = self._begin(self.evaluator.last_result, start)
         outcome.start_objective = self._reference[self.objective]
         first = self._iterate(u)
         radius = self.options.trust_radius
@@ -696,13 +705,8 @@ class DesignOptimizer:
         if not metrics.feasible:
             raise RuntimeError(f"the best design of start {outcome.index} gives {metrics.verdict} when solved again: "
                                f"{metrics.message}")
-        result = self.evaluator.last_result
-        u = self.space.to_unit(outcome.design)
-        figures = self.figures.evaluate(result, outcome.design, self.metrics)
         self._start_index = outcome.index
-        self._anchors, self._cache, self._best = [(u, result, self.figures.tangent)], None, None
-        self._reference = {m: figures[m].value for m in self.metrics}
-        self._objective_scale = max(abs(self._reference[self.objective]), 1e-12)
+        u = self._begin(self.evaluator.last_result, outcome.design)
         n = len(self.history)
         it = self._iterate(u)
         del self.history[n:]  # not a trial of the optimisation
@@ -730,24 +734,11 @@ class DesignOptimizer:
         else:
             lam, res = np.zeros(0), float(np.linalg.norm(it.df))
         residual = float(res / max(np.linalg.norm(it.df), 1e-300))
-        # rows back to their constraints (the rows of each constraint in the order of _rows)
-        owners: list[tuple[int, float]] = []
-        for k, con in enumerate(self.constraints):
-            fig = it.figures[con.metric]
-            along = con.metric.partition(".")[0] in ALONG
-            for bound, sense in ((con.lower, 1.0), (con.upper, -1.0)):
-                if bound is None:
-                    continue
-                n = fig.extremes()[0].size if along and ((sense > 0 and fig.extreme == "min") or (
-                    sense < 0 and fig.extreme == "max")) else 1
-                s = _ROW_SCALE.get(metric_dimension(con.metric)) or max(abs(bound), abs(
-                    self._reference.get(con.metric, 0.0)), 1e-12)
-                owners += [(k, s)] * n
         per_constraint = np.zeros(len(self.constraints))
         bound_mult: dict[str, float] = {}
         for (kind, ref), value in zip(names, lam, strict=True):
             if kind == "row":
-                k, s = owners[ref]
+                k, s = it.owners[ref]
                 per_constraint[k] += value * self._objective_scale / s
             else:
                 v = self.space.variable(ref)
@@ -797,18 +788,9 @@ class DesignOptimizer:
             run = sim.run(until_periodic=True, x0=cycle.collocation.x0, u0=cycle.collocation.u[0],
                           start_on_section=True)
         s = cycle_summary(run)
-        y = run.output_array()
         t_a = run.sections[-2][0] if len(run.sections) >= 2 else 0.0
-        mask = run.t >= t_a - 1e-12
-        clear = {}
-        for column in self.engine.config.columns:
-            for b in column.branches:
-                base = f"columns.{column.name}.branches.{b.name}"
-                level = y[mask, self.engine.output_index(f"{b.name}.level")]
-                h, rest = self.engine.param_value(f"{base}.cylinder_height", p), self.engine.param_value(
-                    f"{base}.rest_level", p)
-                clear[f"head.{b.name}"] = float(h - rest - level.max())
-                clear[f"bottom.{b.name}"] = float(rest + level.min())
+        head, bottom = clearances(self.engine, p, run.output_array()[run.t >= t_a - 1e-12])  # the last cycle
+        clear = {**{f"head.{b}": v for b, v in head.items()}, **{f"bottom.{b}": v for b, v in bottom.items()}}
         out = {"status": run.status, "converged": bool(run.converged), "cycles": run.cycles, "start": start,
                "note": note, "wall_time_s": time.perf_counter() - t0, "net_power_w": s["net_power_w"],
                "period_s": s["period_s"], "efficiency": s["efficiency"], "min_clearance_m": min(clear.values()),

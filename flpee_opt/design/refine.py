@@ -97,13 +97,9 @@ def refine_front(study, k: int, echo=print, verify: bool = True) -> dict[str, An
                 entry["time_stepping.min_clearance_m"] = ts.get("min_clearance_m")
                 entry["time_stepping.converged"] = ts["converged"]
                 entry["time_stepping.start"] = ts.get("start", ts.get("message"))
-            overlay = {path: float(value) for path, value in space.fixed.items()}
-            for v in space.variables:
-                for path in v.paths:
-                    overlay[path] = float(result.design[v.name])
             figures = ", ".join(f"{m} = {entry[f'refined.{m}']:.6g}" for m in names if entry.get(f"refined.{m}"))
             write_text(out / f"refined_{i}.yaml", f"# refined Pareto design {i} (from trial {entry['trial']}): "
-                       f"{figures}\n" + yaml.safe_dump({"parameters": overlay}, sort_keys=False))
+                       f"{figures}\n" + yaml.safe_dump({"parameters": space.overlay(result.design)}, sort_keys=False))
         refined.append(entry)
         echo(f"refined design {i} (trial {entry['trial']}): " + ", ".join(
             f"{m} {entry[f'sampled.{m}']:.5g} -> {entry.get(f'refined.{m}', float('nan')):.5g}" for m in names))

@@ -280,6 +280,15 @@ class DesignSpace:
             raise DesignError("invalid design:\n" + "\n".join(f"  - {e}" for e in errors))
         return design
 
+    def overlay(self, design: dict[str, float]) -> dict[str, float]:
+        """The design as a parameter overlay (``--params`` file body): every path of every variable, and the
+        space's fixed values."""
+        out = {path: float(value) for path, value in self.fixed.items()}
+        for v in self.variables:
+            for path in v.paths:
+                out[path] = float(design[v.name])
+        return out
+
     def describe(self, design: dict[str, float]) -> str:
         return ", ".join(f"{v.name}={design[v.name]:.5g} {v.unit}".rstrip() for v in self.variables if v.name in design)
 

@@ -664,7 +664,7 @@ def solve_from_schedule(engine: Engine, p: np.ndarray, sim: Simulator, schedule:
 
 def finish(result: PSSResult, options: PSSOptions) -> PSSResult:
     """Stroke guard, shooting cross-check and Floquet multipliers of a collocation solution."""
-    engine, p, schedule, sol = result.engine, result.p, result.schedule, result.collocation
+    engine, schedule, sol = result.engine, result.schedule, result.collocation
     timings = result.timings
     result.cycle = collocation_cycle(engine, schedule, sol)
     stroke = _stroke(result.cycle)

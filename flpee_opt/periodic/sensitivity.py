@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from ..summary import is_heat_source
 from .collocation import CollocationProblem, CollocationSolution
 
 #: the figures differentiated, with their units
@@ -97,9 +98,8 @@ def cycle_sensitivities(problem: CollocationProblem, sol: CollocationSolution) -
     dw_dp = problem.solve_tied(data, -g_p, w, p)  # (n_w, n_p); with the frequency tie's derivative
     dm_dp = m_p + m_w @ dw_dp  # rows: W, T, Q_c...
     work, period = m[0], m[1]
-    ambient = engine.param_value("ambient.temperature", p)
     walls = [c.name for c in engine.config.chambers if c.wall is not None]
-    hot = [k for k, c in enumerate(walls) if engine.param_value(f"chambers.{c}.wall.temperature", p) > ambient]
+    hot = [k for k, c in enumerate(walls) if is_heat_source(engine, c, p)]
     heat = float(sum(m[2 + k] for k in hot))
     d_heat = sum((dm_dp[2 + k] for k in hot), np.zeros(dm_dp.shape[1]))
     power = work / period
