@@ -392,12 +392,10 @@ class DesignOptimizer:
             return None
         problem = anchor.problem
         t0 = time.perf_counter()
-        w, _status, _iterations, ok = problem.solve_newton(p, anchor.collocation.w + tangent @ du, max_iter=8)
-        if not ok and float(np.max(np.abs(problem.residual(w, p)))) > NEARLY_CONVERGED:
-            return None  # beyond the prediction's reach (typically: the event order changes)
-        sol = problem.solve(p, w, method="newton")  # converged already: packs the solution
+        # the collocation's own Newton (with a friction frequency tied to the period, its fixed point too)
+        sol = problem.solve(p, anchor.collocation.w + tangent @ du, method="newton")
         if not sol.success and sol.max_defect > NEARLY_CONVERGED:
-            return None
+            return None  # beyond the prediction's reach (typically: the event order changes)
         sol.success = True
         result = PSSResult("cycle", "", self.engine, p, schedule=anchor.schedule, collocation=sol,
                            timings={"solve_s": time.perf_counter() - t0}, problem=problem)
