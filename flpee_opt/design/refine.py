@@ -29,7 +29,7 @@ import yaml
 from ..results import write_json, write_text
 from .figures import metric_problem
 from .optimizer import Constraint, DesignOptimizer, OptimizerOptions
-from .study_report import hypervolume, pareto_rows
+from .study_report import hypervolume, hypervolume_history, pareto_rows
 
 TIME_STEPPING_FIGURES = ("net_power_w", "efficiency", "period_s")
 
@@ -103,20 +103,16 @@ def refine_front(study, k: int, echo=print, verify: bool = True) -> dict[str, An
         refined.append(entry)
         echo(f"refined design {i} (trial {entry['trial']}): " + ", ".join(
             f"{m} {entry[f'sampled.{m}']:.5g} -> {entry.get(f'refined.{m}', float('nan')):.5g}" for m in names))
-    # hypervolume of the sampled front and of the front with the refined designs (reference as hypervolume.csv)
+    # hypervolume of the sampled front and with the refined designs, from the reference point of
+    # hypervolume.csv (dominated points add nothing to a hypervolume: no second front is needed)
     baseline = next((r for r in rows if r.get("baseline") and r.get("state") == "complete"), None)
+    _, reference = hypervolume_history(rows, names, directions, baseline)
     sampled = [[float(r[f"objective.{m}"]) for m in names] for r in front]
-    if baseline is not None:
-        reference = [float(baseline[f"objective.{m}"]) for m in names]
-    else:
-        reference = [(min if d == "maximize" else max)(p[j] for p in sampled) for j, d in enumerate(directions)]
     points = sampled + [[e[f"refined.{m}"] for m in names] for e in refined
                         if all(isinstance(e.get(f"refined.{m}"), float) and math.isfinite(e[f"refined.{m}"])
                                for m in names)]
-    combined = pareto_rows([{**{f"objective.{m}": p[j] for j, m in enumerate(names)}, "feasible": True,
-                             "state": "complete"} for p in points], names, directions)
     hv_before = hypervolume(sampled, reference, directions)
-    hv_after = hypervolume([[r[f"objective.{m}"] for m in names] for r in combined], reference, directions)
+    hv_after = hypervolume(points, reference, directions)
     keys = list(dict.fromkeys(k for e in refined for k in e))
     with (out / "refined.csv").open("w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=keys)
