@@ -388,14 +388,22 @@ Valve = Annotated[CheckValve | ControlledValve | Orifice, Field(discriminator="k
 # numerics
 # --------------------------------------------------------------------------------------------------
 class Smoothing(Strict):
-    """Widths of the smoothed non-smooth laws (see ``physics.smoothing``).
+    """Widths of the smoothed non-smooth laws (see ``physics.smoothing``), one per kind of law.
 
-    The effective width is ``width / sharpness``; a larger sharpness gives laws closer to the sharp ones.
+    - ``pressure_width`` (Pa, default 20 Pa): the orifice law (Saint-Venant-Wantzel flow through every
+      valve) is regularised within this pressure difference of equal pressures, and a check valve's
+      opening within this much of its crack pressure.  20 Pa is 1e-4 of the working pressure: the
+      verification cases see it at the 1e-4 level only where the flow reverses (TUS12c).
+    - ``velocity_width`` (m/s, default 1 mm/s): the sign of the column velocity in the dry-friction
+      force of the smooth formulations (collocation, calibration) and the |v| of the Blasius wall law.
+      The time-stepping simulator uses the sharp sign (it locates the stops as events).
+
+    Smaller widths give laws closer to the sharp ones; each is set on its own (``--set
+    smoothing.pressure_width=2``), and calibration sets ``velocity_width`` through its own continuation.
     """
 
     pressure_width: Positive("pressure") = 20.0
     velocity_width: Positive("velocity") = 1.0e-3
-    sharpness: Positive("dimensionless") = 1.0
 
 
 class PoincareSection(Strict):

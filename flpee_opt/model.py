@@ -197,7 +197,7 @@ class Engine:
     def smooth_modes(self, x: ca.SX, p: ca.SX, valve_open: ca.SX) -> ca.SX:
         """Modes for a smooth formulation: dry-friction direction = smoothed sign of the velocity."""
         layout = self.layout
-        width = self.p[self.param_index("smoothing.velocity_width")] / self.p[self.param_index("smoothing.sharpness")]
+        width = self.p[self.param_index("smoothing.velocity_width")]
         width = ca.substitute(width, self.p, p)
         dirs = [smooth_sign(x[2 * c + 1] * self.x_scale[2 * c + 1], width) for c in range(layout.n_columns)]
         return ca.vertcat(valve_open, *dirs, ca.DM.zeros(layout.n_columns), -ca.DM.ones(layout.n_checks))
@@ -255,8 +255,7 @@ def build_engine(model: EngineModel) -> Engine:
     mu = P["liquid.viscosity"]
     p_amb = P["ambient.pressure"]
     T_amb = P["ambient.temperature"]
-    sharp = P["smoothing.sharpness"]
-    w_p = P["smoothing.pressure_width"] / sharp
+    w_p = P["smoothing.pressure_width"]
 
     outputs: list[tuple[Signal, ca.SX]] = []
     rates: list[tuple[Signal, ca.SX]] = []
@@ -416,7 +415,7 @@ def build_engine(model: EngineModel) -> Engine:
         f_blasius = 0.0
         if column.friction.turbulent_wall_law == "blasius":
             f_blasius = blasius_wall_force(vc, turb_k * blasius_wall_coefficient(rho, mu, pieces, a1),
-                                           P["smoothing.velocity_width"] / sharp)
+                                           P["smoothing.velocity_width"])
         dry = P[f"{prefix}.friction.dry_force"]
         p1 = pressure[_chamber_of(model, b1.name)]
         p2 = pressure[_chamber_of(model, b2.name)]

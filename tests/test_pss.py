@@ -183,8 +183,10 @@ def test_cycle_map_newton_step_and_section_start(engine_cycles):
 
 @pytest.mark.parametrize("sharpness, min_order", [(0.02, 3.0), (1.0, 2.0)])
 def test_mesh_refinement_converges_at_scheme_order(sharpness, min_order):
+    # both smoothing widths divided by ``sharpness`` (defaults 20 Pa and 1 mm/s)
     """Radau IIA degree 3 on the event-aligned mesh against exact shooting (CVODES at rtol 1e-12)."""
-    engine = build_engine(load_model(MODELS / "u_engine.yaml", [f"smoothing.sharpness={sharpness}"]))
+    engine = build_engine(load_model(MODELS / "u_engine.yaml", [f"smoothing.pressure_width={20.0 / sharpness}",
+                                                                 f"smoothing.velocity_width={1e-3 / sharpness}"]))
     base = periodic_steady_state(engine, options=PSSOptions(floquet=False, shooting_check=False))
     assert base.converged, base.message
     exact = CycleShooting(engine, base.schedule, rtol=1e-12, atol=1e-14).solve(

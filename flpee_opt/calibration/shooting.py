@@ -41,14 +41,14 @@ _HINTS = {
 
 
 def smoothed_parameters(engine, p, width):
-    """The parameter vector with the smoothing width of the dry-friction sign set to ``width`` (times the
-    engine's sharpness factor, as the engine applies it)."""
-    i_w, i_s = engine.param_index("smoothing.velocity_width"), engine.param_index("smoothing.sharpness")
+    """The parameter vector with the smoothing width of the dry-friction sign (``smoothing.velocity_width``,
+    m/s) set to ``width``."""
+    i_w = engine.param_index("smoothing.velocity_width")
     if isinstance(p, np.ndarray):
         out = p.copy()
-        out[i_w] = width * out[i_s]
+        out[i_w] = width
         return out
-    return ca.vertcat(*[width * p[i_s] if i == i_w else p[i] for i in range(p.numel())])
+    return ca.vertcat(*[width if i == i_w else p[i] for i in range(p.numel())])
 
 
 def measurement_rows(problem: Problem, x, u, p) -> tuple[list, dict[str, int], dict[str, int]]:
