@@ -35,6 +35,7 @@ class Check:
 
     @property
     def rel_error(self) -> float:
+        """The error as ``mode`` measures it (dimensionless); inf when model or reference is not finite."""
         m, r = float(self.model), float(self.reference)
         if not (math.isfinite(m) and math.isfinite(r)):
             return math.inf
@@ -47,9 +48,12 @@ class Check:
 
     @property
     def passed(self) -> bool:
+        """The error within the tolerance."""
         return bool(self.rel_error <= self.tolerance)
 
     def as_dict(self) -> dict[str, Any]:
+        """The JSON row: case, quantity, model, reference, rel_error, tolerance, passed (NaN and inf as null)."""
+
         def num(v: float) -> float | None:
             v = float(v)
             return v if math.isfinite(v) else None
