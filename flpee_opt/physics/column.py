@@ -25,9 +25,15 @@ def effective_mass(density, lengths_areas, reference_area):
     return density * reference_area**2 * sum(length / area for length, area in lengths_areas)
 
 
+def second_branch_level(displacement, area1, area2):
+    """Continuity of the incompressible column: the level change of branch 2, z2 = -x A1/A2 (m); the same
+    map gives the velocity of its surface from v."""
+    return -displacement * area1 / area2
+
+
 def gravity_force(density, area1, area2, rest_level1, rest_level2, displacement):
     """Weight term on the column (N): -rho g A1 (h1 + x - (h2 + z2)) with z2 = -x A1/A2."""
-    z2 = -displacement * area1 / area2
+    z2 = second_branch_level(displacement, area1, area2)
     return -density * G_STANDARD * area1 * (rest_level1 + displacement - rest_level2 - z2)
 
 
@@ -43,7 +49,12 @@ def column_acceleration(m_eff, f_pressure, f_gravity, f_loss, f_generator):
 
 def gravity_potential(density, area1, area2, rest_level1, rest_level2, displacement):
     """Potential energy (J) relative to x = 0: rho g sum_i A_i (h_i z_i + z_i^2/2)."""
-    z2 = -displacement * area1 / area2
+    z2 = second_branch_level(displacement, area1, area2)
     return density * G_STANDARD * (
         area1 * (rest_level1 * displacement + 0.5 * displacement**2) + area2 * (rest_level2 * z2 + 0.5 * z2**2)
     )
+
+
+def kinetic_energy(m_eff, velocity):
+    """Kinetic energy of the liquid (J): (1/2) m_eff v^2."""
+    return 0.5 * m_eff * velocity**2

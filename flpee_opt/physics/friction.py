@@ -34,6 +34,8 @@ import math
 
 import casadi as ca
 
+from .geometry import diameter_of
+
 
 def laminar_damping(viscosity, lengths_areas, reference_area):
     """8 pi mu sum L_s (A_ref/A_s)^2 (N s/m) for pipe pieces (length m, area m^2)."""
@@ -60,7 +62,7 @@ def oscillatory_wall_friction(density, viscosity, omega, lengths_areas, referenc
     root of its characteristic equation to 1e-4 (``flpee verify --case TUS1c``)."""
     c_total, m_total = 0.0, 0.0
     for length, area in lengths_areas:
-        radius = (area / math.pi) ** 0.5
+        radius = diameter_of(area) / 2
         wo = radius * (omega * density / viscosity) ** 0.5
         a = 1.0 - 2.0**0.5 / wo
         b = 2.0**0.5 / wo - 1.0 / wo**2
@@ -83,7 +85,7 @@ def darcy_wall_damping(density, darcy_factor, lengths_areas, reference_area):
     constant f_D is the fully rough (Reynolds-independent) regime."""
     total = 0.0
     for length, area in lengths_areas:
-        diameter = (4.0 * area / math.pi) ** 0.5
+        diameter = diameter_of(area)
         total += darcy_factor * length / diameter * (reference_area / area) ** 2
     return 0.5 * density * reference_area * total
 
@@ -104,7 +106,7 @@ def blasius_wall_coefficient(density, viscosity, lengths_areas, reference_area):
     nu = viscosity / density
     total = 0.0
     for length, area in lengths_areas:
-        diameter = (4.0 * area / math.pi) ** 0.5
+        diameter = diameter_of(area)
         total += BLASIUS_COEFFICIENT * (nu / diameter) ** 0.25 * length / diameter * (reference_area / area) ** 1.75
     return 0.5 * density * reference_area * total
 
@@ -120,9 +122,17 @@ def minor_loss_damping(density, k_areas, reference_area):
     return 0.5 * density * reference_area * sum(k * (reference_area / area) ** 2 for k, area in k_areas)
 
 
-def column_loss_force(velocity, dry_force, dry_direction, viscous, turbulent):
-    """F_loss (N) = -(F_dry s + c_visc v + c_turb v|v|)."""
-    return -(dry_force * dry_direction + viscous * velocity + turbulent * velocity * ca.fabs(velocity))
+def column_loss_force(velocity, dry_force, dry_direction, viscous, turbulent, blasius=0.0, width=0.0):
+    """The whole loss force of a column (N), referred to the velocity v of its first branch:
+
+        F_loss = -(F_dry s + c_visc v + c_turb v|v|) - C_B (v^2 + w^2)^0.375 v
+
+    with s the direction of dry friction, ``viscous`` c_visc (N s/m: the given coefficient plus the laminar
+    wall law), ``turbulent`` c_turb (N s^2/m^2: the given coefficient, the minor losses, a Darcy wall
+    factor) and ``blasius`` C_B (N (s/m)^1.75, :func:`blasius_wall_coefficient`; 0 without the Blasius wall
+    law) with ``width`` w (m/s) the velocity smoothing of :func:`blasius_wall_force`."""
+    return (-(dry_force * dry_direction + viscous * velocity + turbulent * velocity * ca.fabs(velocity))
+            + blasius_wall_force(velocity, blasius, width))
 
 
 def generator_force(velocity, damping):

@@ -11,13 +11,16 @@ paper, section 3.2 (Saint-Venant and Wantzel, 1839); e.g. also ISO 6358 and any 
 Reverse flow is handled by blending the two directional laws with a smoothed step of p_a - p_b;
 near p_a = p_b the square root is regularised (``signed_sqrt``) so that the law is linear in the
 pressure difference within ``pressure_width`` (Pa) and keeps a finite slope.
+
+A check valve's flow area is Cd A times its opening fraction (:func:`check_valve_opening`): shut below
+its cracking pressure difference, fully open above its full-open one, linear in between.
 """
 
 from __future__ import annotations
 
 import casadi as ca
 
-from .smoothing import signed_sqrt, smooth_step
+from .smoothing import signed_sqrt, smooth_clip01, smooth_step
 
 
 def critical_pressure_ratio(gamma):
@@ -47,3 +50,22 @@ def orifice_flow(area_cd, p_a, T_a, p_b, T_b, gamma, r, pressure_width):
     m_dot = w * forward - (1.0 - w) * backward
     h_dot = cp * (w * forward * T_a - (1.0 - w) * backward * T_b)
     return m_dot, h_dot
+
+
+def check_valve_opening(lift, regime, width):
+    """Open fraction of a check valve from its lift s = (dp - dp_crack)/(dp_full - dp_crack).
+
+    The sharp law is min(max(s, 0), 1).  ``regime`` selects how it is evaluated: 0 closed, 1 opening
+    (fraction max(s, 0)), 2 fully open, so that within a phase of the simulator or of the multi-phase
+    collocation the law is smooth and the kinks lie on phase boundaries; -1 uses the smoothed law
+    ``smooth_clip01(s, width)`` everywhere (for formulations without check-valve events).  The selection
+    uses the Lagrange polynomials of the nodes -1, 0, 1, 2, exact for these integer values.
+    """
+    r = regime
+    smooth_part = -r * (r - 1.0) * (r - 2.0) / 6.0
+    ramp_part = -(r + 1.0) * r * (r - 2.0) / 2.0
+    open_part = (r + 1.0) * r * (r - 1.0) / 6.0
+    # the opening fraction is max(s, 0): within its phase s >= 0 and the law is smooth; past the closing
+    # event, before the simulator has located it, a negative s would be a negative area (flow against the
+    # pressure difference, an explosive instability that makes CVODES fail within one output step)
+    return smooth_part * smooth_clip01(lift, width) + ramp_part * ca.fmax(lift, 0.0) + open_part
