@@ -100,3 +100,44 @@ def test_internal_and_kinetic_energy():
     # air: cv = 287 / 0.4 = 717.5 J/(kg K); 1 g at 300 K holds 215.25 J
     assert internal_energy(1e-3, 300.0, 1.4, 287.0) == pytest.approx(215.25, rel=1e-14)
     assert kinetic_energy(2.5, -0.8) == pytest.approx(0.8, rel=1e-15)  # 0.5 * 2.5 kg * (0.8 m/s)^2
+
+
+# ---- the assembly applies the whole loss law in the motion and in the drive force ------------------------------
+@pytest.mark.parametrize("law", ["blasius", "darcy"])
+def test_drive_force_is_the_net_force_without_dry_friction(law):
+    """F_drive (the force a stuck column's dry friction must hold) = F_p + F_g + F_loss + F_dry s + F_gen, and
+    m_eff dv/dt = F_p + F_g + F_loss + F_gen, with the turbulent wall law in F_loss (1e-12: round-off)."""
+    from pathlib import Path
+
+    import numpy as np
+
+    from flpee_opt.config import load_model
+    from flpee_opt.model import build_engine
+
+    case = Path(__file__).resolve().parents[1] / "flpee_opt" / "data" / "tus" / "tus1c_oscillatory_wall.yaml"
+    sets = {"columns.u.friction.turbulent_wall_law": law, "columns.u.friction.dry_force": 0.4}
+    if law == "darcy":
+        sets["columns.u.friction.darcy_factor"] = 0.03
+    engine = build_engine(load_model(case, sets))
+    x = np.asarray(engine.initial_state(engine.p_values)).ravel()
+    x[engine.state_index("u.v")] = 0.7 / engine.x_scale[engine.state_index("u.v")]
+    u = engine.default_modes()
+    y = np.asarray(engine.outputs(x, u, engine.p_values)).ravel()
+    out = {s.name: y[i] for i, s in enumerate(engine.output_signals)}
+    dry = 0.4 * u[engine.layout.direction_of(0)]
+    drive = out["u.F_pressure"] + out["u.F_gravity"] + out["u.F_loss"] + dry + out["u.F_generator"]
+    assert out["u.F_drive"] == pytest.approx(drive, rel=1e-12, abs=1e-12 * abs(out["u.F_loss"]))
+    accel = float(np.asarray(engine.rhs(x, u, engine.p_values)).ravel()[engine.state_index("u.v")])
+    accel *= engine.x_scale[engine.state_index("u.v")]
+    assert out["u.m_eff"] * accel == pytest.approx(drive - dry, rel=1e-12, abs=1e-12 * abs(out["u.F_loss"]))
+    # the wall law is in F_loss: against the same column without it, the Darcy-Weisbach drop on the 0.883 m,
+    # 40 mm liquid column, f (L/D) rho v^2/2 A, with f = 0.03 or Blasius' 0.3164 Re^-1/4 (Re = v D / nu); the
+    # model's |v| ~ sqrt(v^2 + w^2), w = 1e-3 m/s (the default velocity_width), changes the Blasius term by
+    # 0.375 (w/v)^2 ~ 8e-7 (hence 2e-6)
+    base = build_engine(load_model(case, {"columns.u.friction.dry_force": 0.4}))
+    y0 = np.asarray(base.outputs(x, u, base.p_values)).ravel()
+    loss0 = y0[[s.name for s in base.output_signals].index("u.F_loss")]
+    v, d, length, rho, nu = 0.7, 0.04, 0.883, 998.0, 1.0e-3 / 998.0
+    factor = 0.03 if law == "darcy" else 0.3164 * (v * d / nu) ** -0.25
+    wall = factor * length / d * rho * v**2 / 2 * math.pi * d**2 / 4
+    assert loss0 - out["u.F_loss"] == pytest.approx(wall, rel=2e-6)
