@@ -36,14 +36,15 @@ from .cli_errors import RESULT_MARKERS, RESULT_SUFFIXES, InputError, output_dir_
 from .model import Engine
 
 
-def _clean(obj: Any) -> Any:
-    """Make numpy scalars, arrays and non-finite floats JSON-friendly."""
+def json_ready(obj: Any) -> Any:
+    """``obj`` with numpy scalars and arrays as Python numbers and lists, non-finite floats as None (JSON
+    null) and mapping keys as strings: what ``json.dumps``, YAML and Optuna's storages accept."""
     if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
+        return {str(k): json_ready(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
+        return [json_ready(v) for v in obj]
     if isinstance(obj, np.ndarray):
-        return _clean(obj.tolist())
+        return json_ready(obj.tolist())
     if isinstance(obj, (np.floating, float)):
         value = float(obj)
         return value if math.isfinite(value) else None
@@ -71,7 +72,7 @@ def write_text(path: str | Path, text: str) -> None:
 
 
 def write_json(path: Path, data: Any) -> None:
-    write_text(path, json.dumps(_clean(data), indent=2) + "\n")
+    write_text(path, json.dumps(json_ready(data), indent=2) + "\n")
 
 
 def resolved_model(engine: Engine, p: np.ndarray | None = None) -> dict[str, Any]:
@@ -121,7 +122,7 @@ def prepare_dir(out: str | Path) -> Path:
 
 
 def write_common(out: Path, engine: Engine, p: np.ndarray, extra_meta: dict[str, Any] | None = None) -> None:
-    write_text(out / "model_resolved.yaml", yaml.safe_dump(_clean(resolved_model(engine, p)), sort_keys=False))
+    write_text(out / "model_resolved.yaml", yaml.safe_dump(json_ready(resolved_model(engine, p)), sort_keys=False))
     write_json(out / "run.json", run_metadata(extra=extra_meta))
 
 

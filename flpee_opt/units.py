@@ -96,6 +96,40 @@ def to_si(value: object, dimension: str) -> float:
         raise UnitError(f"unknown unit {unit_text!r} in {value!r} ({exc})") from None
 
 
+def unit_factor(unit: str, dimension: str) -> tuple[float, float]:
+    """(scale, shift) with SI = scale * value + shift for a value in ``unit`` of ``dimension`` (the shift is
+    non-zero for temperatures only: degC, degF); :class:`UnitError` for an unknown unit or another dimension."""
+    if dimension not in SI_UNITS:
+        raise KeyError(f"unknown dimension {dimension!r}")
+    target = SI_UNITS[dimension] or "dimensionless"
+    try:
+        zero = ureg.Quantity(0.0, unit).to(target).magnitude if dimension == "temperature" else 0.0
+        one = ureg.Quantity(1.0, unit).to(target).magnitude
+    except pint.errors.DimensionalityError:
+        raise UnitError(f"unit mismatch: {unit!r} is not a {dimension} (expected units convertible to "
+                        f"{SI_UNITS[dimension] or 'no unit'!r})") from None
+    except (pint.errors.UndefinedUnitError, AttributeError, TypeError, ValueError, AssertionError) as exc:
+        raise UnitError(f"unknown unit {unit!r} ({exc})") from None
+    return float(one - zero), float(zero)
+
+
+def difference_to_si(value: object, dimension: str, unit: str = "") -> float:
+    """A difference of ``dimension`` (an offset, a noise level) in SI: a bare number is in ``unit`` (SI when
+    ``unit`` is empty), a string ``"<number> <unit>"`` in its own unit.  Differences convert by the scale
+    only (1 degC = 1 K of difference)."""
+    if isinstance(value, bool):
+        raise UnitError(f"expected a {dimension} difference, got the boolean {value!r}")
+    if isinstance(value, (int, float)):
+        return float(value) * (unit_factor(unit, dimension)[0] if unit else 1.0)
+    if not isinstance(value, str):
+        raise UnitError(f"expected a number or a string with a unit, got {type(value).__name__} {value!r}")
+    match = _NUMBER_UNIT.match(value)
+    if match is None:
+        raise UnitError(f"cannot read {value!r} as '<number> <unit>' (e.g. '0.5 K', '2 mbar')")
+    number, own = float(match.group(1)), match.group(2)
+    return number * unit_factor(own or unit, dimension)[0] if (own or unit) else number
+
+
 def format_si(value: float, dimension: str) -> str:
     """Format an SI value with its unit, e.g. ``"0.04 m"``."""
     unit = SI_UNITS[dimension]

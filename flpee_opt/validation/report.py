@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from ..results import _clean, prepare_dir, resolved_model, write_common, write_json
+from ..results import json_ready, prepare_dir, resolved_model, write_common, write_json
 from . import indicators as ind
 
 _DISPLAY = {"m": ("mm", 1e3), "Pa": ("kPa", 1e-3), "Pa/s": ("kPa/s", 1e-3), "Hz": ("Hz", 1.0), "W": ("W", 1.0),
@@ -79,7 +79,7 @@ def write_report(result, out: Path, params=None, plots: bool = True, command: li
                             "exit_code": result.exit_code, "params": [str(p) for p in params or []],
                             "records": {}}
     for rv in result.records:
-        (out / f"model_{rv.name}.yaml").write_text(yaml.safe_dump(_clean(resolved_model(rv.engine)), sort_keys=False))
+        (out / f"model_{rv.name}.yaml").write_text(yaml.safe_dump(json_ready(resolved_model(rv.engine)), sort_keys=False))
         files.append(f"model_{rv.name}.yaml")
         data["records"][rv.name] = record_json(rv)
         rv_files = []

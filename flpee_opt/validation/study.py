@@ -32,10 +32,11 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import Field, field_validator
 
-from ..calibration.records import Record, RecordError, _Strict, load_record, resolve_channel, validate_strict
-from ..config import ModelError, load_model, read_yaml_mapping
+from ..calibration.records import Record, RecordError, load_record, resolve_channel, validate_strict
+from ..config import ModelError, load_model
 from ..model import build_engine
-from ..units import UnitError, to_si, ureg
+from ..schema import Strict, read_yaml_mapping
+from ..units import UnitError, difference_to_si, to_si, ureg
 from . import indicators as ind
 from .prediction import Prediction, SensorChannel, periodic_cycle, tile_cycle, transient
 
@@ -55,7 +56,7 @@ DEFAULT_TOLERANCES: dict[str, str] = {
 }
 
 
-class RecordEntry(_Strict):
+class RecordEntry(Strict):
     file: str
     metadata: str | None = None
     name: str | None = None
@@ -73,7 +74,7 @@ class RecordEntry(_Strict):
         return value
 
 
-class ChannelEntry(_Strict):
+class ChannelEntry(Strict):
     compare: bool = True
     offset: float | str = 0.0  # known sensor offset (in the channel's unit or with a unit), removed
     float_sink: float | str = 0.0  # s^2: float artefact of a lidar on a float, applied to the model
@@ -81,7 +82,7 @@ class ChannelEntry(_Strict):
     tolerances: dict[str, float | str] = Field(default_factory=dict)
 
 
-class AnalysisEntry(_Strict):
+class AnalysisEntry(Strict):
     extremum_window: float = Field(default=0.05, gt=0, lt=0.5)  # fraction of the period, positions
     pressure_extremum_window: float = Field(default=0.06, gt=0, lt=0.5)  # fraction of the period, others
     hysteresis: float | str = "auto"  # of the cycle detection (length), auto = max(4 noise, 10 % half range)
@@ -91,7 +92,7 @@ class AnalysisEntry(_Strict):
     scatter_factor: float = Field(default=2.0, gt=0)  # inside the experiment's scatter: |error| <= factor x scatter
 
 
-class StudyModel(_Strict):
+class StudyModel(Strict):
     name: str
     description: str = ""
     engine: str
@@ -168,11 +169,9 @@ def _time(value: float | str, where: str) -> float:
 
 def _difference_si(value: float | str, unit: str, quantity: str, where: str) -> float:
     """An offset in the channel unit (bare number) or with its own unit, as an SI difference."""
-    from ..calibration.records import _difference_in_unit, unit_factor
-
     try:
-        return _difference_in_unit(value, unit, quantity) * unit_factor(unit, quantity)[0]
-    except RecordError as exc:
+        return difference_to_si(value, quantity, unit)
+    except UnitError as exc:
         raise ValidationStudyError(f"{where}: {exc}") from None
 
 
