@@ -70,15 +70,16 @@ def test_design_parameters_equal_the_yaml_route(engine, space):
     design = {"diameter": 0.0437, "rest_level": 0.262, "heater_temperature": 501.0, "exhaust_open_delay": 0.004}
     check = space.check(design)
     assert check.valid, check.message
-    sets = ["columns.main.friction.dry_force=0.3 N"]
+    # the space's engine overrides (the geometric friction laws: diameter and rest level are variables)
+    sets = ["columns.main.friction.dry_force=0.3 N"] + [f"{k}={v!r}" for k, v in space.engine_overrides.items()]
     for var in space.variables:
         sets += [f"{path}={design[var.name]!r}" for path in var.paths]
     reference = build_engine(load_model(U_ENGINE, sets)).p_values
     np.testing.assert_allclose(check.p, reference, rtol=1e-15, atol=0.0)
-    # the baseline is the engine file itself, with the fixed values
+    # the baseline is the engine file itself (with the geometric friction laws), with the fixed values
     base = space.check(space.baseline)
     assert base.valid
-    expected = engine.with_params({"columns.main.friction.dry_force": 0.3})
+    expected = space.engine.with_params({"columns.main.friction.dry_force": 0.3})
     np.testing.assert_allclose(base.p, expected, rtol=1e-15)
 
 
@@ -133,7 +134,7 @@ def test_evaluator_agrees_with_the_cold_pipeline(engine, space):
     for design in DESIGNS:
         m = evaluator.evaluate(design)
         assert m.verdict == "stable_cycle", m.message
-        cold = periodic_steady_state(engine, space.check(design).p)
+        cold = periodic_steady_state(space.engine, space.check(design).p)
         ref = cold.summary()
         assert cold.verdict == "cycle" and cold.stable
         # a cached problem keeps the mesh laid out for the first design of its schedule structure: the
@@ -169,7 +170,7 @@ def test_dying_design_is_no_cycle_like_time_stepping(engine, space):
     assert m.message.startswith("no self-sustained cycle") and m.net_power_w is None
     # the reference: plain time-stepping from the engine's start runs down and stops
     p = space.check(design).p
-    run = warmup_simulator(engine, p, fl.PSSOptions()).run(until_periodic=True, max_cycles=600)
+    run = warmup_simulator(space.engine, p, fl.PSSOptions()).run(until_periodic=True, max_cycles=600)
     assert run.status == "no_cycle", run.message
 
 

@@ -37,7 +37,7 @@ def test_sensitivities_match_central_differences_of_the_evaluator():
         plus = evaluator.evaluate({**space.baseline, path: value + h})
         minus = evaluator.evaluate({**space.baseline, path: value - h})
         assert plus.verdict == minus.verdict == "stable_cycle", (path, plus.message, minus.message)
-        i = engine.param_index(path)
+        i = space.engine.param_index(path)  # the space's engine: with the geometric friction laws
         for figure, attr in (("net_power_w", "net_power_w"), ("efficiency", "efficiency"), ("period_s", "period_s")):
             fd = (getattr(plus, attr) - getattr(minus, attr)) / (2 * h)
             derivative = sens.derivatives[figure][i]

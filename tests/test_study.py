@@ -218,14 +218,20 @@ def test_trial_time_limit_prunes_and_the_next_trial_runs(tmp_path):
 
 
 def test_pareto_overlay_reproduces_the_net_power(tiny_run, tmp_path):
-    """design_0.yaml with solve_cycle and with 'flpee pss --params': the trial's net power within 1e-6."""
+    """design_0.yaml with solve_cycle and with 'flpee pss --params': the net power of the design evaluated
+    from a cold start within 1e-6 (the overlay holds the design and the space's friction laws), and the
+    trial's within 1e-3 (the trial ran on the cached mesh of an earlier design of its schedule: the
+    difference of two 60-interval mesh errors, up to 6e-4 in docs/design_studies.md)."""
     from typer.testing import CliRunner
 
     from flpee_opt.cli import app
 
     pareto = read_csv(tiny_run["out"] / "pareto.csv")
     overlay = tiny_run["out"] / "design_0.yaml"
-    target = float(pareto[0]["net_power_w"])
+    design = {"diameter": float(pareto[0]["diameter"]), "rest_level": float(pareto[0]["rest_level"])}
+    space = tiny_run["study"].space
+    target = CycleEvaluator(space.engine, space, fl.EvaluatorOptions(warm_start=False)).evaluate(design).net_power_w
+    assert float(pareto[0]["net_power_w"]) == pytest.approx(target, rel=1e-3)
     data = yaml.safe_load(overlay.read_text())["parameters"]
     assert data["columns.main.segments.bend.diameter"] == float(pareto[0]["diameter"])
     engine = fl.load_engine(U_ENGINE, params=[overlay])

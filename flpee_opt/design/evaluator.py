@@ -50,7 +50,7 @@ import numpy as np
 
 from ..model import Engine
 from ..periodic.pss import PeriodicSolver, PSSOptions, PSSResult
-from .space import DesignSpace
+from .space import DesignSpace, engine_of
 
 VERDICTS = ("stable_cycle", "unstable_cycle", "no_cycle", "invalid_design", "solver_failed")
 
@@ -140,9 +140,12 @@ class CycleMetrics:
 
 class CycleEvaluator:
     """Evaluates designs of ``engine`` in ``space`` (see module docstring).  Build once; ``evaluate`` many
-    times: the solvers and the solved cycles are kept across calls."""
+    times: the solvers and the solved cycles are kept across calls.  With a space, the designs run on the
+    space's engine (``space.engine``: the engine given to ``DesignSpace.from_spec`` with the geometric
+    friction laws of the design, see :mod:`flpee_opt.design.space`)."""
 
     def __init__(self, engine: Engine, space: DesignSpace | None = None, options: EvaluatorOptions | None = None):
+        engine = engine_of(engine, space)
         self.engine = engine
         self.space = space
         self.options = options or EvaluatorOptions()

@@ -18,7 +18,7 @@ import numpy as np
 import typer
 import yaml
 
-from ..results import ResultFolder, _clean, write_common, write_json, write_text
+from ..results import ResultFolder, json_ready, write_common, write_json, write_text
 from .optimizer import OptimizationResult, build_optimizer, load_optimization
 from .space import DesignError
 
@@ -89,13 +89,13 @@ def write_result(result: OptimizationResult, optimizer, out: Path, study: Path |
         header = (f"# optimum of {study.name if study else 'a design optimisation'}: {result.objective} "
                   f"{result.objective_value:.6g} (baseline {result.baseline_value})\n"
                   f"# use with: flpee pss {engine.source or 'ENGINE'} --params optimum.yaml\n")
-        write_text(out / "optimum.yaml", header + yaml.safe_dump({"parameters": space.overlay(result.design)},
-                                                                  sort_keys=False))
+        body = {"parameters": space.overlay(result.design, result.metrics.period_s if result.metrics else None)}
+        write_text(out / "optimum.yaml", header + yaml.safe_dump(body, sort_keys=False))
     data = result.to_dict()
     data["study"] = str(study) if study else None
     data["variables"] = {v.name: {"paths": list(v.paths), "lower": v.lower, "upper": v.upper, "unit": v.unit,
                                   "log": v.log} for v in space.variables}
-    write_json(out / "optimization.json", _clean(data))
+    write_json(out / "optimization.json", json_ready(data))
     pd.DataFrame(result.history).to_csv(out / "history.csv", index=False, float_format="%.9g")
     pd.DataFrame(comparison_rows(result)).to_csv(out / "comparison.csv", index=False, float_format="%.9g")
     p = result.parameters if result.parameters is not None else engine.p_values

@@ -49,9 +49,10 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 from scipy.optimize import minimize, nnls
 
+from ..config import cycle_frequency_paths
 from ..model import Engine
 from ..periodic.pss import (
     PeriodicSolver,
@@ -64,10 +65,11 @@ from ..periodic.pss import (
     solve_from_schedule,
 )
 from ..periodic.schedule import ScheduleError
+from ..schema import Strict
 from ..simulate import SimulationError
 from .evaluator import CycleEvaluator, CycleMetrics, EvaluatorOptions, clearances, metrics_from_result
 from .figures import ALONG, DesignFigures, Figure, metric_problem
-from .space import DesignError, DesignSpace, DesignSpaceSpec
+from .space import DesignError, DesignSpace, DesignSpaceSpec, engine_of
 from .study import (
     ConstraintSpec,
     ObjectiveSpec,
@@ -111,11 +113,7 @@ class OptimizerOptions:
     verbose: bool = False
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-
-class OptimizerOptionsSpec(_Strict):
+class OptimizerOptionsSpec(Strict):
     """``options:`` of an optimisation study file (fields of :class:`OptimizerOptions`)."""
 
     n_intervals: int = Field(60, ge=10, le=400)
@@ -131,7 +129,7 @@ class OptimizerOptionsSpec(_Strict):
     pipeline_distance: float = Field(0.01, ge=0)
 
 
-class OptimizeSpec(_Strict):
+class OptimizeSpec(Strict):
     """An optimisation study file (``flpee optimize STUDY.yaml``)::
 
         engine: ../models/u_engine.yaml
@@ -297,6 +295,7 @@ class DesignOptimizer:
     def __init__(self, engine: Engine, space: DesignSpace, objective: str = "net_power_w",
                  direction: Literal["maximize", "minimize"] = "maximize",
                  constraints: list[Constraint] | None = None, options: OptimizerOptions | None = None) -> None:
+        engine = engine_of(engine, space)  # the space's engine: it carries the design's friction laws
         self.engine, self.space = engine, space
         self.options = options or OptimizerOptions()
         problems = []
@@ -765,7 +764,8 @@ class DesignOptimizer:
     def time_stepping_check(self, p: np.ndarray, reference: CycleMetrics | None,
                             cycle: PSSResult | None = None) -> dict[str, Any]:
         """Time-stepping of the design to a periodic cycle with the engine's own simulator, as ``flpee simulate
-        --until-periodic``: from the engine file's initial state; if the start-up from there fails (a
+        --until-periodic`` with the overlay of the design (the frequency of the laws tied to the cycle declared
+        as the reference cycle's 1/period, as :meth:`DesignSpace.overlay` writes it): from the engine file's initial state; if the start-up from there fails (a
         branch emptied, the liquid at a cylinder head), from the start of ``cycle`` (the optimum's periodic
         cycle), which the result's ``start`` says.  Its net power, period, efficiency and smallest
         clearances, against ``reference``."""
@@ -773,6 +773,9 @@ class DesignOptimizer:
         from ..summary import cycle_summary
 
         t0 = time.perf_counter()
+        if reference is not None and reference.period_s:  # laws tied to the cycle: at its frequency, declared
+            p = p.copy()
+            p[[self.engine.param_index(path) for path in cycle_frequency_paths(self.engine.config)]] = 1.0 / reference.period_s
         sim = Simulator(self.engine, p)
         start, note = "engine file's initial state", ""
         try:

@@ -98,8 +98,9 @@ def refine_front(study, k: int, echo=print, verify: bool = True) -> dict[str, An
                 entry["time_stepping.converged"] = ts["converged"]
                 entry["time_stepping.start"] = ts.get("start", ts.get("message"))
             figures = ", ".join(f"{m} = {entry[f'refined.{m}']:.6g}" for m in names if entry.get(f"refined.{m}"))
+            body = {"parameters": space.overlay(result.design, result.metrics.period_s)}
             write_text(out / f"refined_{i}.yaml", f"# refined Pareto design {i} (from trial {entry['trial']}): "
-                       f"{figures}\n" + yaml.safe_dump({"parameters": space.overlay(result.design)}, sort_keys=False))
+                       f"{figures}\n" + yaml.safe_dump(body, sort_keys=False))
         refined.append(entry)
         echo(f"refined design {i} (trial {entry['trial']}): " + ", ".join(
             f"{m} {entry[f'sampled.{m}']:.5g} -> {entry.get(f'refined.{m}', float('nan')):.5g}" for m in names))

@@ -27,6 +27,19 @@ The YAML form, shared by the design studies (``flpee optimize``, ``flpee study``
 
 :class:`DesignSpaceSpec` is that schema (the single definition, validated with the same error format
 as an engine file); :meth:`DesignSpace.from_spec` binds it to an :class:`~flpee_opt.model.Engine`.
+
+Friction that follows the geometry (``friction:``, default ``geometric``).  A variable that changes a
+diameter, a length or a rest level of a column's branches or segments changes its wall friction only if
+the column's wall law depends on the geometry.  The steady Hagen-Poiseuille law does, but it is the wrong
+law for these columns (Womersley numbers 40-120: the wall shear sits in a Stokes layer, docs/friction.md).
+So, by default, every column that such a variable touches gets the laminar oscillatory wall law
+(``wall_law: oscillatory``, ``frequency_source: cycle``: the pipe's Womersley impedance at the cycle's own
+frequency in the periodic solve), on top of the column's other losses, which the engine file keeps (dry
+force, absolute coefficients: float guides and seals, minor losses per segment).  The declared frequency
+(used by time-stepping and as the periodic solve's starting point) is the engine file's, or else the
+baseline cycle's frequency.  These overrides are part of the space (:attr:`DesignSpace.engine_overrides`)
+and of every overlay it writes, so that ``flpee pss/simulate --params optimum.yaml`` reproduces the
+design.  ``friction: engine`` keeps the engine file's laws as they are.
 """
 
 from __future__ import annotations
@@ -35,19 +48,14 @@ import copy
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import Field, ValidationError, model_validator
 
-from ..config import (
-    EngineModel,
-    apply_override,
-    format_pydantic_errors,
-    parameter_table,
-    read_yaml_mapping,
-)
+from ..config import EngineModel, apply_override, cycle_frequency_paths, parameter_table
 from ..model import Engine
+from ..schema import Strict, format_pydantic_errors, read_yaml_mapping
 from ..units import SI_UNITS, UnitError, to_si
 
 
@@ -58,11 +66,7 @@ class DesignError(ValueError):
 # --------------------------------------------------------------------------------------------------
 # the YAML schema (single definition, shared by the design study files)
 # --------------------------------------------------------------------------------------------------
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-
-class VariableSpec(_Strict):
+class VariableSpec(Strict):
     """One design variable in a study file: the parameter paths it sets, its bounds, optional log scale."""
 
     paths: list[str] = Field(min_length=1)
@@ -72,11 +76,14 @@ class VariableSpec(_Strict):
     initial: float | str | None = None  # default: the engine file's value of the first path
 
 
-class DesignSpaceSpec(_Strict):
-    """``design:`` block of a study file: variables by name and fixed parameter values."""
+class DesignSpaceSpec(Strict):
+    """``design:`` block of a study file: variables by name, fixed parameter values, and the friction
+    policy (``geometric``: the oscillatory wall law on every column whose geometry a variable changes, see
+    the module docstring; ``engine``: the engine file's laws as they are)."""
 
     variables: dict[str, VariableSpec] = Field(min_length=1)
     fixed: dict[str, float | str] = Field(default_factory=dict)
+    friction: Literal["geometric", "engine"] = "geometric"
 
     @model_validator(mode="after")
     def _paths_once(self) -> DesignSpaceSpec:
@@ -162,12 +169,17 @@ class DesignSpace:
     ``from_unit`` map designs to and from the unit cube (for distances and samplers).
     """
 
-    def __init__(self, engine: Engine, variables: list[DesignVariable], fixed: dict[str, float] | None = None):
+    def __init__(self, engine: Engine, variables: list[DesignVariable], fixed: dict[str, float] | None = None,
+                 engine_overrides: dict[str, Any] | None = None):
         if not variables:
             raise DesignError("a design space needs at least one variable")
         self.engine = engine
         self.variables = list(variables)
         self.fixed = dict(fixed or {})
+        # what the space changed in the engine definition it was given (the geometric friction laws), and
+        # that engine (``from_spec``)
+        self.engine_overrides = dict(engine_overrides or {})
+        self.given_engine = engine
         self._fixed_idx = {path: engine.param_index(path) for path in self.fixed}
         # the engine definition in SI, with the fixed values: every design is validated from a copy of it
         self._raw = engine.config.model_dump(mode="python", by_alias=True)
@@ -184,6 +196,9 @@ class DesignSpace:
         wrong kind, reversed bounds and a baseline outside the bounds are :class:`DesignError`."""
         if not isinstance(spec, DesignSpaceSpec):
             spec = load_design_spec(spec)
+        given, overrides = engine, {}
+        if spec.friction == "geometric":
+            engine, overrides = geometric_friction(engine, [p for v in spec.variables.values() for p in v.paths])
         errors: list[str] = []
         fixed: dict[str, float] = {}
         for path, value in spec.fixed.items():
@@ -226,7 +241,9 @@ class DesignSpace:
                                             dim, lo, hi, var.log, base))
         if errors:
             raise DesignError("invalid design space:\n" + "\n".join(f"  - {e}" for e in errors))
-        return cls(engine, variables, fixed)
+        space = cls(engine, variables, fixed, overrides)
+        space.given_engine = given
+        return space
 
     # ---- views ---------------------------------------------------------------------------------------
     @property
@@ -280,14 +297,13 @@ class DesignSpace:
             raise DesignError("invalid design:\n" + "\n".join(f"  - {e}" for e in errors))
         return design
 
-    def overlay(self, design: dict[str, float]) -> dict[str, float]:
-        """The design as a parameter overlay (``--params`` file body): every path of every variable, and the
-        space's fixed values."""
-        out = {path: float(value) for path, value in self.fixed.items()}
-        for v in self.variables:
-            for path in v.paths:
-                out[path] = float(design[v.name])
-        return out
+    def overlay(self, design: dict[str, float], period_s: float | None = None) -> dict[str, Any]:
+        """The design as a parameter overlay (``--params`` file body): the space's engine overrides (the
+        geometric friction laws), its fixed values and every path of every variable.  With ``period_s``
+        (the design's cycle period), the declared frequency of the laws tied to the cycle is 1/period_s, so
+        that time-stepping the overlay runs the laws at the periodic cycle's own frequency."""
+        return design_overlay(design, {v.name: list(v.paths) for v in self.variables}, self.fixed,
+                              self.engine_overrides, cycle_frequency_paths(self.engine.config), period_s)
 
     def describe(self, design: dict[str, float]) -> str:
         return ", ".join(f"{v.name}={design[v.name]:.5g} {v.unit}".rstrip() for v in self.variables if v.name in design)
@@ -347,6 +363,77 @@ class DesignSpace:
         return "; ".join(lines)
 
 
+def design_overlay(design: dict[str, Any], variables: dict[str, list[str]], fixed: dict[str, Any],
+                   engine_overrides: dict[str, Any], tied_paths: list[str], period_s: float | None = None
+                   ) -> dict[str, Any]:
+    """A design as a ``--params`` overlay: the engine overrides of its space, the fixed values, every path of
+    every variable ({name: paths}) at the design's value, and, with the cycle's ``period_s``, 1/period_s
+    (Hz) for the frequencies tied to the cycle (``tied_paths``).  For :meth:`DesignSpace.overlay` and the
+    study report, which has the space's figures from the study's storage."""
+    out: dict[str, Any] = dict(engine_overrides)
+    out.update({path: float(value) for path, value in fixed.items()})
+    for name, paths in variables.items():
+        for path in paths:
+            out[path] = float(design[name])
+    if period_s:
+        out.update(dict.fromkeys(tied_paths, 1.0 / float(period_s)))
+    return out
+
+
+def engine_of(engine: Engine, space: DesignSpace | None) -> Engine:
+    """The engine that designs of ``space`` run on: the space's own engine (with the geometric friction laws)
+    when ``engine`` is the one the space was bound to, or that engine itself; another engine is an error."""
+    if space is None or engine is space.engine:
+        return engine
+    if engine is space.given_engine:
+        return space.engine
+    raise DesignError(f"the design space is bound to engine {space.engine.config.name!r}, not to the engine given "
+                      f"({engine.config.name!r}): build the space with DesignSpace.from_spec(engine, ...)")
+
+
+_GEOMETRY = ("diameter", "length", "rest_level")
+
+
+def geometric_friction(engine: Engine, paths: list[str]) -> tuple[Engine, dict[str, Any]]:
+    """The engine with the laminar oscillatory wall law (at the cycle's frequency) on every column whose
+    branch or segment diameter, length or rest level is among ``paths``, and the overrides that make it
+    (path: value, as ``--set`` would write them).  Columns already on that law keep it; with nothing to
+    change the engine is returned as it is.  The declared frequency is the column's own if it has one, else
+    the baseline cycle's (one periodic solve of ``engine``), else the column's natural frequency
+    sqrt(2 g / L) / (2 pi) (L the liquid length of the column) when that solve fails."""
+    touched = {p.split(".")[1] for p in paths
+               if p.startswith("columns.") and p.split(".")[2] in ("branches", "segments") and p.endswith(_GEOMETRY)}
+    columns = [c for c in engine.config.columns if c.name in touched and not (
+        c.friction.laminar_wall_friction and c.friction.wall_law == "oscillatory")]
+    if not columns:
+        return engine, {}
+    cycle_hz = None
+    if any(c.friction.frequency is None for c in columns):
+        from ..periodic.pss import periodic_steady_state
+
+        period = periodic_steady_state(engine).summary().get("period_s")
+        if period:
+            cycle_hz = 1.0 / period
+    overrides: dict[str, Any] = {}
+    for c in columns:
+        frequency = c.friction.frequency or cycle_hz or math.sqrt(
+            2 * 9.80665 / (sum(b.rest_level for b in c.branches) + sum(s.length for s in c.segments))) / (2 * math.pi)
+        prefix = f"columns.{c.name}.friction"
+        overrides.update({f"{prefix}.laminar_wall_friction": True, f"{prefix}.wall_law": "oscillatory",
+                          f"{prefix}.frequency_source": "cycle", f"{prefix}.frequency": float(frequency)})
+    raw = engine.config.model_dump(mode="python", by_alias=True)
+    for path, value in overrides.items():
+        apply_override(raw, path, value)
+    from ..model import build_engine
+
+    try:
+        model = EngineModel.model_validate(raw)
+    except ValidationError as exc:
+        raise DesignError(format_pydantic_errors(raw, exc, "the geometric friction laws (design friction: "
+                                                 "geometric; 'friction: engine' keeps the engine file's laws)"))
+    return build_engine(model), overrides
+
+
 def space_from_file(path: str | Path, engine: Engine | None = None) -> tuple[Engine, DesignSpace, dict[str, Any]]:
     """The engine (``engine:``, a path relative to the file, unless given) and the design space
     (``design:``) of a study file; returns (engine, space, the file's raw mapping)."""
@@ -361,7 +448,8 @@ def space_from_file(path: str | Path, engine: Engine | None = None) -> tuple[Eng
         engine = build_engine(load_model((path.parent / str(raw["engine"])).resolve()))
     if "design" not in raw:
         raise DesignError(f"{path}: no 'design:' section (design variables)")
-    return engine, DesignSpace.from_spec(engine, load_design_spec(raw["design"], where=f"{path}: design")), raw
+    space = DesignSpace.from_spec(engine, load_design_spec(raw["design"], where=f"{path}: design"))
+    return space.engine, space, raw
 
 
 def _parameter(engine: Engine, path: str, where: str, errors: list[str]):
@@ -387,4 +475,4 @@ def _si(value: float | str, dimension: str, where: str, errors: list[str]) -> fl
 
 
 __all__ = ["DesignCheck", "DesignError", "DesignSpace", "DesignSpaceSpec", "DesignVariable", "VariableSpec",
-           "load_design_spec", "space_from_file"]
+           "design_overlay", "engine_of", "geometric_friction", "load_design_spec", "space_from_file"]

@@ -59,10 +59,12 @@ from pathlib import Path
 from typing import Annotated, Any, Literal, Self
 
 import typer
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError
+from pydantic import AfterValidator, BaseModel, Field, ValidationError
 
 from ..cli_errors import SolverFailure
-from ..config import format_pydantic_errors, read_yaml_mapping
+from ..config import cycle_frequency_paths
+from ..results import json_ready
+from ..schema import Strict, format_pydantic_errors, read_yaml_mapping
 from ..units import UnitError, to_si
 from .space import DesignError, DesignSpace, DesignSpaceSpec
 
@@ -85,10 +87,6 @@ class StudyFileError(DesignError):
 # --------------------------------------------------------------------------------------------------
 # the study file schema
 # --------------------------------------------------------------------------------------------------
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-
 def _metric_problem(metric: str) -> str | None:
     if metric in METRICS:
         return None
@@ -119,14 +117,14 @@ def _known_metric(value: str) -> str:
 Metric = Annotated[str, AfterValidator(_known_metric)]
 
 
-class ObjectiveSpec(_Strict):
+class ObjectiveSpec(Strict):
     """One objective: a metric and its direction."""
 
     metric: Metric
     direction: Literal["maximize", "minimize"]
 
 
-class ConstraintSpec(_Strict):
+class ConstraintSpec(Strict):
     """A constraint ``min <= metric <= max`` (bounds as bare SI numbers or unit strings)."""
 
     metric: Metric
@@ -138,7 +136,7 @@ class ConstraintSpec(_Strict):
         return (None if self.min is None else to_si(self.min, dim), None if self.max is None else to_si(self.max, dim))
 
 
-class SamplerSpec(_Strict):
+class SamplerSpec(Strict):
     """The Optuna sampler: its name, seed and keyword options."""
 
     name: Literal["tpe", "nsga2", "nsga3", "random", "cmaes", "qmc", "gp"] = "tpe"
@@ -146,7 +144,7 @@ class SamplerSpec(_Strict):
     options: dict[str, Any] = Field(default_factory=dict)
 
 
-class StudySpec(_Strict):
+class StudySpec(Strict):
     """A design study file (module docstring)."""
 
     engine: str
@@ -271,7 +269,7 @@ def build_space(defn: StudyDefinition):
         space = DesignSpace.from_spec(engine, defn.spec.design)
     except DesignError as exc:
         raise StudyFileError(f"{defn.path}: design: {exc}") from None
-    return engine, space
+    return space.engine, space
 
 
 def make_sampler(defn: StudyDefinition, stream: int = 0):
@@ -378,18 +376,6 @@ class TrialOutcome:
     values: list[float] | None
     constraints: list[float]
     attrs: dict[str, Any]
-
-
-def _clean(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {str(k): _clean(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_clean(v) for v in value]
-    if hasattr(value, "item") and not isinstance(value, (str, bytes)):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
 
 
 class Study:
@@ -508,7 +494,7 @@ class Study:
         return self.outcome(metrics, wall)
 
     def outcome(self, metrics, wall: float | None = None) -> TrialOutcome:
-        row = _clean(metrics.to_row())
+        row = json_ready(metrics.to_row())
         for name in self.defn.spec.design.variables:
             row.pop(name, None)
         check = self.space.check(metrics.design) if metrics.design else None
@@ -574,6 +560,8 @@ class Study:
             study.set_user_attr("n_trials", self.defn.spec.n_trials)
             study.set_user_attr("variables", {v.name: list(v.paths) for v in self.space.variables})
             study.set_user_attr("fixed", dict(self.space.fixed))
+            study.set_user_attr("engine_overrides", dict(self.space.engine_overrides))
+            study.set_user_attr("cycle_frequency_paths", cycle_frequency_paths(self.space.engine.config))
             study.set_user_attr("engine", str(self.defn.engine_path))
             if self.defn.spec.baseline:
                 study.enqueue_trial(self.space.baseline, user_attrs={"baseline": True})
@@ -630,7 +618,7 @@ class Study:
             with _heartbeat(trial, study):
                 out = self.evaluate_trial(design)
             for key, value in out.attrs.items():
-                trial.set_user_attr(key, _clean(value))
+                trial.set_user_attr(key, json_ready(value))
             trial.set_user_attr("constraints", out.constraints)
             if _HAS_SET_CONSTRAINT:  # a design without figures violates every constraint (as constraints_func gave)
                 values = out.constraints if out.state == "complete" else [1.0] * len(self.constraint_names)

@@ -25,6 +25,7 @@ from typing import Any
 import yaml
 
 from ..results import write_json, write_text
+from .space import design_overlay
 
 STATE_NAMES = {"COMPLETE": "complete", "PRUNED": "pruned", "FAIL": "fail", "RUNNING": "running", "WAITING": "waiting"}
 
@@ -85,15 +86,6 @@ def _csv(rows: list[dict[str, Any]]) -> str:
     return buf.getvalue()
 
 
-def overlay(row: dict[str, Any], variables: dict[str, list[str]], fixed: dict[str, float]) -> dict[str, float]:
-    """The parameter overlay of a design: every path of every variable, and the study's fixed values."""
-    out = {path: float(value) for path, value in fixed.items()}
-    for name, paths in variables.items():
-        for path in paths:
-            out[path] = float(row[name])
-    return out
-
-
 def write_report(storage, out: str | Path, name: str | None = None, echo=print) -> dict[str, Any]:
     """Write the report of the study in ``storage`` into ``out`` (module docstring); returns the summary."""
     from .study import load_trials
@@ -109,14 +101,15 @@ def write_report(storage, out: str | Path, name: str | None = None, echo=print) 
     for old in out.glob("design_*.yaml"):
         if re.fullmatch(r"design_\d+\.yaml", old.name):
             old.unlink()
-    var_paths = study.user_attrs.get("variables", {})
-    fixed = study.user_attrs.get("fixed", {})
+    ua = study.user_attrs
     for i, r in enumerate(front):
         figures = ", ".join(f"{m} = {r[f'objective.{m}']:.6g}" for m in objectives)
         text = (f"# Pareto design {i} of study {study.study_name!r}: trial {r['trial']}; {figures}\n"
                 f"# engine: {study.user_attrs.get('engine', '')}\n"
                 f"# usage: flpee pss ENGINE --params {out / f'design_{i}.yaml'}\n"
-                + yaml.safe_dump({"parameters": overlay(r, var_paths, fixed)}, sort_keys=False))
+                + yaml.safe_dump({"parameters": design_overlay(
+                    r, ua.get("variables", {}), ua.get("fixed", {}), ua.get("engine_overrides", {}),
+                    ua.get("cycle_frequency_paths", []), r.get("period_s"))}, sort_keys=False))
         write_text(out / f"design_{i}.yaml", text)
     counts: dict[str, int] = {}
     for r in rows:
@@ -249,6 +242,6 @@ def _plot(path: Path, rows, front, objectives, directions, title: str) -> None:
     os.replace(tmp, path)
 
 
-__all__ = ["overlay", "pareto_rows", "trial_rows", "write_report"]
+__all__ = ["pareto_rows", "trial_rows", "write_report"]
 
 
