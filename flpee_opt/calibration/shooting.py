@@ -6,7 +6,9 @@ is frozen), controlled valves held in their ``initially_open`` state.  Between t
 (:class:`~.problem.RecordData`) fixed substeps of :mod:`flpee_opt.numerics` advance the scaled state; every
 ``interval`` a shooting node holds the state as an unknown (:class:`~.layout.DecisionLayout`).  Objective
 ``0.5 sum r^2`` with ``r = sqrt(weight) (y - y_model) / sigma``; the residuals are lifted as variables so that
-IPOPT gets the exact Gauss-Newton Hessian ``diag(0, I)`` and one Jacobian per iteration.
+IPOPT gets the exact Gauss-Newton Hessian ``diag(0, I)`` and one Jacobian per iteration.  That Jacobian is
+assembled by the chain rule through the intervals: each interval's outputs are differentiated only with respect to
+its start state and the estimated parameters (:meth:`ShootingNLP._interval_map`).
 
 The symbolic model is built once (:class:`ShootingNLP`); a transcription (integrator map, residuals, IPOPT
 solvers) is built per number of substeps, on first use, and kept (:meth:`ShootingNLP.transcription`).
@@ -75,6 +77,7 @@ class Transcription:
     n_gaps: int
     nlp: dict[str, Any]
     hess: ca.Function
+    jac: ca.Function  # (V, P) -> (g, dg/dV): the chain rule through the intervals (ShootingNLP._transcribe)
     solvers: dict[tuple, ca.Function] = field(default_factory=dict)  # by (loose, max_iter), built on first use
 
 
@@ -140,6 +143,9 @@ class ShootingNLP:
             x0_model = eng.initial_state(p_r)
             self.x0_expr.append(ca.vertcat(*[q[lay.x0_k[(r, s)]] if (r, s) in lay.x0_k else x0_model[s]
                                              for s in range(nx)]))
+        # the entries of the parameter vectors that the unknowns set (the same in every record)
+        self.free = sorted({pb.names.index(path) for path in lay.shared_k}
+                           | {pb.names.index(path) for _, path in lay.per_k})
         self.pfun = ca.Function("p_rec", [W], [ca.horzcat(*self.p_expr)])
         self.x0fun = ca.Function("x0_rec", [W], [ca.horzcat(*self.x0_expr)])
         self._transcriptions: dict[int, Transcription] = {}
@@ -198,40 +204,63 @@ class ShootingNLP:
             self._transcriptions[nsub] = self._transcribe(nsub)
         return self._transcriptions[nsub]
 
-    def _interval_map(self, nsub: int) -> ca.Function:
-        """One shooting interval: (start state, p, step lengths, width, valves, stuck flags per step) ->
-        (end state, outputs at the start of every step)."""
+    def _interval_map(self, nsub: int) -> tuple[ca.Function, ca.Function]:
+        """One shooting interval, ``phi``: (start state x, estimated parameters th, parameter vector pf, step lengths,
+        width, valves, stuck flags per step) -> o = [end state; outputs at the start of every step (ny x M, by
+        column)], the parameter vector being ``pf`` with ``th`` in the estimated entries (:attr:`free`); and
+        ``dphi``: (the same) -> (o, d o / d [x; th]).
+
+        The NLP differentiates through ``dphi`` only with respect to what can vary (the start state and the
+        estimated parameters): CasADi's own forward derivatives of ``phi`` would carry tangents through every
+        parameter, the step lengths and the stuck flags (on the speed benchmark 2.4x the operations and 2.4x the time
+        of a Jacobian: 66 ms against 28 ms)."""
         pb = self.problem
         x, p, w, vo = self._sym
-        dts = ca.SX.sym("dts", pb.M)
+        th, dts = ca.SX.sym("th", len(self.free)), ca.SX.sym("dts", pb.M)
         sts = ca.SX.sym("sts", pb.nc, pb.M)
+        slot = {i: j for j, i in enumerate(self.free)}
+        p_th = ca.vertcat(*[th[slot[i]] if i in slot else p[i] for i in range(p.numel())])
         xk, ys = x, []
         for m in range(pb.M):
-            ys.append(self.yfun(xk, p, w, vo, sts[:, m]))
-            xk = numerics.integrate(self.f, self.jac, xk, dts[m], nsub, self.integrator, (p, w, vo, sts[:, m]))
-        return ca.Function("phi", [x, p, dts, w, vo, sts], [xk, ca.horzcat(*ys)])
+            ys.append(self.yfun(xk, p_th, w, vo, sts[:, m]))
+            xk = numerics.integrate(self.f, self.jac, xk, dts[m], nsub, self.integrator, (p_th, w, vo, sts[:, m]))
+        o = ca.vertcat(xk, ca.vec(ca.horzcat(*ys)))
+        args = [x, th, p, dts, w, vo, sts]
+        phi = ca.Function("phi", args, [o])
+        dphi = ca.Function("dphi", args, [o, ca.jacobian(o, ca.vertcat(x, th))])
+        return phi, dphi
 
     def _transcribe(self, nsub: int) -> Transcription:
+        """The NLP, its residuals and a Jacobian of the constraints by the chain rule through the intervals: the
+        constraints are cheap functions (selections, offsets, float gains) of W and of the interval outputs
+        O_r = phi(U_r), U_r = [start states; th] per interval; their Jacobian is dg/dW + sum_r dg/dO_r
+        blockdiag(dphi) dU_r/dW."""
         pb, lay = self.problem, self.layout
         eng, nx, M, W, P = pb.engine, pb.nx, pb.M, self.W, self.P
         q = W[: lay.nq]
-        phi = self._interval_map(nsub)
-        residuals, gaps, yall_fns = [], [], []
+        phi, dphi = self._interval_map(nsub)
+        no = nx + self.ny * M
+        sp_d = dphi.sparsity_out(1)  # of d o / d [x; th] (no x nu)
+        residuals, gaps, yall_exprs, O_syms, calls = [], [], [], [], []
         for r, rd in enumerate(pb.records):
             p_r, x0 = self.p_expr[r], self.x0_expr[r]
             N = rd.n_nodes
             s0, s1 = lay.node_slices[r]
             nodes = ca.reshape(W[s0:s1], nx, N)
             starts = ca.horzcat(x0, nodes[:, : N - 1]) if N > 1 else x0
-            fmap = phi.map(N, "thread", max(1, pb.options.threads)) if N > 1 else phi
+            U = ca.vertcat(starts, ca.repmat(p_r[self.free], 1, N))  # (nu, N): what the intervals depend on
             vo_r = ca.DM(rd.valve_open) if len(rd.valve_open) else ca.DM(0, 1)
             a, b = self.sched_slices[r]
             sched = ca.reshape(P[a:b], pb.nc, N * M)
-            xe, yk = fmap(starts, ca.repmat(p_r, 1, N), ca.DM(rd.dts), P[0], ca.repmat(vo_r, 1, N), sched)
+            fixed = (ca.repmat(p_r, 1, N), ca.DM(rd.dts), P[0], ca.repmat(vo_r, 1, N), sched)
+            calls.append((N, U, fixed))
+            O = ca.MX.sym(f"O{r}", no, N)
+            O_syms.append(O)
+            xe, yk = O[:nx, :], ca.reshape(O[nx:, :], self.ny, N * M)
             y_last = self.yfun(nodes[:, N - 1], p_r, P[0], vo_r, sched[:, N * M - 1])
             gaps.append(ca.vec(xe - nodes))
-            y_grid = ca.horzcat(ca.reshape(yk, self.ny, N * M), y_last)  # (ny, grid points)
-            yall_fns.append(ca.Function(f"yall{r}", [W, P], [y_grid]))
+            y_grid = ca.horzcat(yk, y_last)  # (ny, grid points)
+            yall_exprs.append(y_grid)
             yall = ca.vec(y_grid)
             p_amb = p_r[eng.param_index("ambient.pressure")]
             for ci, rc, gidx, y, sigma in rd.channels:
@@ -257,12 +286,33 @@ class ShootingNLP:
         # lifted residuals: V = [W; Rv], Rv = R(W), objective 0.5 |Rv|^2, Gauss-Newton Hessian diag(0, I)
         Rv = ca.MX.sym("Rv", lay.n_res)
         V = ca.vertcat(W, Rv)
+        g_of_o = ca.vertcat(G, Rv - R)
+        threads = max(1, pb.options.threads)
+
+        def mapped(f: ca.Function, N: int) -> ca.Function:
+            return f.map(N, "thread", threads) if N > 1 else f
+
+        outs = [mapped(phi, N)(U[:nx, :], U[nx:, :], *fixed) for N, U, fixed in calls]
+        g = ca.substitute([g_of_o], O_syms, outs)[0]
+        # the Jacobian in terms of symbols for the interval outputs and their derivatives, then both replaced by the
+        # outputs of one dphi call per record (substituting them one at a time would copy the call)
+        jac, syms, vals = ca.jacobian(g_of_o, V), list(O_syms), []
+        for (N, U, fixed), O in zip(calls, O_syms):
+            J = ca.MX.sym(f"J{O.name()}", ca.horzcat(*[sp_d] * N))  # as the mapped dphi gives it
+            blocks = ca.sparsity_cast(J, ca.diagcat(*[sp_d] * N))
+            jac = jac + ca.mtimes(ca.jacobian(g_of_o, ca.vec(O)), ca.mtimes(blocks, ca.jacobian(ca.vec(U), V)))
+            syms.append(J)
+            vals.append(mapped(dphi, N)(U[:nx, :], U[nx:, :], *fixed))
+        g_j, jac = ca.substitute([g_of_o, jac], syms, [v[0] for v in vals] + [v[1] for v in vals])
+        jac_fn = ca.Function("nlp_jac_g", [V, P], [g_j, jac], ["x", "p"], ["g", "jac_g_x"])
         lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", G.numel() + lay.n_res)
         hess = ca.diagcat(ca.MX(lay.n_w, lay.n_w), lam_f * ca.MX.eye(lay.n_res))
         hess_fn = ca.Function("nlp_hess_l", [V, P, lam_f, lam_g], [ca.triu(hess)],
                               ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
-        nlp = {"x": V, "p": P, "f": 0.5 * ca.sumsqr(Rv), "g": ca.vertcat(G, Rv - R)}
-        return Transcription(nsub, ca.Function("r", [W, P], [R]), yall_fns, G.numel(), nlp, hess_fn)
+        nlp = {"x": V, "p": P, "f": 0.5 * ca.sumsqr(Rv), "g": g}
+        R_w, *yall_w = ca.substitute([R, *yall_exprs], O_syms, outs)
+        yall_fns = [ca.Function(f"yall{r}", [W, P], [y]) for r, y in enumerate(yall_w)]
+        return Transcription(nsub, ca.Function("r", [W, P], [R_w]), yall_fns, G.numel(), nlp, hess_fn, jac_fn)
 
     def _solver(self, tr: Transcription, loose: bool, max_iter: int | None) -> ca.Function:
         key = (loose, max_iter)
@@ -275,7 +325,8 @@ class ShootingNLP:
             if max_iter is not None:
                 ipopt["max_iter"] = min(ipopt["max_iter"], max_iter)
             tr.solvers[key] = ca.nlpsol("calibration_warmstart" if loose else "calibration", "ipopt", tr.nlp,
-                                        {"hess_lag": tr.hess, "ipopt": ipopt, "print_time": bool(opts.verbose)})
+                                        {"hess_lag": tr.hess, "jac_g": tr.jac, "ipopt": ipopt,
+                                         "print_time": bool(opts.verbose)})
         return tr.solvers[key]
 
     # ---- solve ----------------------------------------------------------------------------------
