@@ -77,12 +77,18 @@ class RecordFit:
 
 @dataclass
 class EstimatorOptions:
+    """How the estimator runs; the single definition of the ``estimator:`` block of a study file too
+    (:mod:`.study` builds its schema from these fields).  A field with a ``dimension`` in its metadata is a
+    quantity (SI here; a number in SI units or a string with units in a study file); ``auto``: the study file
+    writes ``auto`` for None."""
+
     method: str = "multiple_shooting"
-    interval: float = 0.1  # s between shooting nodes
+    interval: float = field(default=0.1, metadata={"dimension": "time"})  # s between shooting nodes
     integrator: str = "rk4"  # rk4 (default, also 'auto') | ros3p | ros2: see the estimator's module docstring
-    substeps: int | None = None  # per sample interval; None: automatic
-    velocity_width: float = 1e-4  # m/s, final smoothing width of the dry-friction sign
-    continuation: list[float] | bool = True  # widths before the final one; True: [1e-3]
+    substeps: int | None = field(default=None, metadata={"auto": True})  # per sample interval; None: automatic
+    velocity_width: float = field(default=1e-4, metadata={"dimension": "velocity"})  # m/s, final width of the
+    # smoothed dry-friction sign
+    continuation: bool | list[float] = True  # widths before the final one; True: [1e-3]
     stick_schedule: bool = True  # take the stuck intervals from the event-driven simulation (see module doc)
     max_iter: int = 300
     tol: float = 1e-6

@@ -34,13 +34,15 @@ residuals) and ``fit_<record>.csv``.
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as _dt
 import math
+import typing
 from dataclasses import replace
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import Field, model_validator
+from pydantic import Field, create_model, model_validator
 
 from ..config import ModelError, load_model, parameter_table, read_yaml_mapping
 from ..units import UnitError, to_si, ureg
@@ -90,19 +92,38 @@ class ParameterEntry(_Strict):
     per_record: bool = False
 
 
-class EstimatorEntry(_Strict):
-    method: str = "multiple_shooting"
-    interval: float | str = 0.1
-    integrator: str = "rk4"
-    substeps: int | Literal["auto"] = "auto"
-    velocity_width: float | str = 1e-4
-    continuation: bool | list[float] = True
-    stick_schedule: bool = True
-    max_iter: int = 300
-    tol: float = 1e-6
-    verbose: bool = False
-    threads: int = 2
-    check_model_error: bool = True
+def _estimator_entry() -> type[_Strict]:
+    """The ``estimator:`` block of a study file: the fields of :class:`EstimatorOptions` (the one definition),
+    quantities as numbers or strings with units (converted by :func:`estimator_options`), ``auto`` for the
+    fields whose None means automatic."""
+    hints = typing.get_type_hints(EstimatorOptions)
+    entries: dict[str, Any] = {}
+    for f in dataclasses.fields(EstimatorOptions):
+        if "dimension" in f.metadata:
+            entries[f.name] = (float | str, f.default)
+        elif f.metadata.get("auto"):
+            kept = tuple(a for a in typing.get_args(hints[f.name]) if a is not type(None))
+            entries[f.name] = (typing.Union[(*kept, Literal["auto"])], "auto")
+        else:
+            entries[f.name] = (hints[f.name], f.default)
+    return create_model("EstimatorEntry", __base__=_Strict, __doc__=_estimator_entry.__doc__, **entries)
+
+
+EstimatorEntry = _estimator_entry()
+
+
+def estimator_options(entry: Any) -> EstimatorOptions:
+    """The options of a validated ``estimator:`` block: quantities in SI (an error names the field), ``auto`` as
+    None."""
+    values: dict[str, Any] = {}
+    for f in dataclasses.fields(EstimatorOptions):
+        value = getattr(entry, f.name)
+        if "dimension" in f.metadata:
+            value = _si(value, f.metadata["dimension"], f"estimator.{f.name}")
+        elif f.metadata.get("auto") and value == "auto":
+            value = None
+        values[f.name] = value
+    return EstimatorOptions(**values)
 
 
 class StudyModel(_Strict):
@@ -183,13 +204,7 @@ def build_problem(study: StudyModel, base: Path) -> dict[str, Any]:
             upper=math.inf if pe.upper is None else _si(pe.upper, dim, f"parameters.{path}.upper"),
             scale=None if pe.scale is None else _si(pe.scale, dim, f"parameters.{path}.scale"),
             per_record=pe.per_record))
-    est = study.estimator
-    options = EstimatorOptions(
-        method=est.method, interval=_si(est.interval, "time", "estimator.interval"), integrator=est.integrator,
-        substeps=None if est.substeps == "auto" else int(est.substeps),
-        velocity_width=_si(est.velocity_width, "velocity", "estimator.velocity_width"),
-        continuation=est.continuation, stick_schedule=est.stick_schedule, max_iter=est.max_iter, tol=est.tol,
-        verbose=est.verbose, threads=est.threads, check_model_error=est.check_model_error)
+    options = estimator_options(study.estimator)
     return {"engine": engine_path, "records": records, "channels": channels, "parameters": params,
             "options": options, "units": {p: infos[p].unit for p in infos}}
 
