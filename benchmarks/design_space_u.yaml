@@ -5,6 +5,10 @@
 engine: ../models/u_engine.yaml
 
 design:
+  # the engine file's friction laws as they are: the truth of this benchmark is time-stepping, which runs an
+  # oscillatory wall law at a declared frequency only (the design studies' default, 'geometric', ties it to
+  # each design's own cycle in the periodic solve; docs/friction.md)
+  friction: engine
   variables:
     # Tube diameter: both branches and the return bend (one pipe bent into a U).  The rig has 40 mm; 30-50
     # mm changes the liquid mass and the swept volume by about -45 % / +55 % at a fixed stroke, while the

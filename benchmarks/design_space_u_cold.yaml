@@ -6,6 +6,10 @@
 engine: ../models/u_engine.yaml
 
 design:
+  # the engine file's friction laws as they are: the truth of this benchmark is time-stepping, which runs an
+  # oscillatory wall law at a declared frequency only (the design studies' default, 'geometric', ties it to
+  # each design's own cycle in the periodic solve; docs/friction.md)
+  friction: engine
   variables:
     heater_temperature:
       paths: [chambers.heater.wall.temperature]

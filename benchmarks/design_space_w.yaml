@@ -4,6 +4,10 @@
 engine: ../models/w_engine.yaml
 
 design:
+  # the engine file's friction laws as they are: the truth of this benchmark is time-stepping, which runs an
+  # oscillatory wall law at a declared frequency only (the design studies' default, 'geometric', ties it to
+  # each design's own cycle in the periodic solve; docs/friction.md)
+  friction: engine
   variables:
     # heater wall temperature: the heat source (the rig ran at 250 degC)
     heater_temperature:
