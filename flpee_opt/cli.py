@@ -1,5 +1,7 @@
-"""Command-line interface: ``flpee check``, ``simulate``, ``pss``, ``calibrate``, ``validate``, ``verify`` and the
-commands registered by other modules (``dashboard``).
+"""Command-line interface: ``flpee check``, ``simulate``, ``pss``, ``calibrate``, ``validate``, ``verify`` here,
+and the commands registered by other modules at the end of this file: ``dashboard``
+(:mod:`flpee_opt.dashboard.cli`), ``study run`` / ``study worker`` / ``study report``
+(:mod:`flpee_opt.design.study`) and ``optimize`` (:mod:`flpee_opt.design.optimize_report`).
 
 Every command checks its options at the boundary (:mod:`flpee_opt.cli_errors`): a bad option, path or input
 file ends with exit code 2 and an error that names it, the value and what is allowed; a failed run with exit
@@ -41,7 +43,7 @@ try:  # typer >= 0.22 carries its own copy of click
     from typer._click import exceptions as _cx
     from typer.exceptions import Abort as _Abort
     from typer.exceptions import Exit as _Exit
-except ImportError:  # pragma: no cover - older typer on the click package
+except ImportError:  # pragma: no cover - typer 0.12-0.21 (pyproject allows >= 0.12) uses the click package
     from click import exceptions as _cx
     from click.exceptions import Abort as _Abort
     from click.exceptions import Exit as _Exit

@@ -27,6 +27,7 @@ from pydantic import (
 )
 
 from .gas import GAS_LIBRARY, GasProperties
+from .physics.geometry import circle_area
 from .schema import Dim, NonNegative, Positive, Q, SchemaError, Strict, format_pydantic_errors, read_yaml_mapping
 from .units import SI_UNITS
 
@@ -94,7 +95,8 @@ class Branch(Strict):
 
     @property
     def area(self) -> float:
-        return math.pi * self.diameter**2 / 4.0
+        """Cross-section pi D^2 / 4 (m^2)."""
+        return circle_area(self.diameter)
 
 
 class Segment(Strict):
@@ -305,7 +307,8 @@ class ValveBase(Strict):
 
     @property
     def area(self) -> float:
-        return math.pi * self.diameter**2 / 4.0
+        """Cross-section pi D^2 / 4 (m^2)."""
+        return circle_area(self.diameter)
 
 
 class CheckValve(ValveBase):

@@ -71,7 +71,6 @@ def to_si(value: object, dimension: str) -> float:
     """
     if dimension not in SI_UNITS:
         raise KeyError(f"unknown dimension {dimension!r}")
-    target = _si_unit(dimension)
     if isinstance(value, bool):
         raise UnitError(f"expected a {dimension} quantity, got the boolean {value!r}")
     if isinstance(value, (int, float)):
@@ -84,16 +83,20 @@ def to_si(value: object, dimension: str) -> float:
     number, unit_text = float(match.group(1)), match.group(2)
     if not unit_text:
         return number
+    return _convert(number, unit_text, dimension, repr(value))
+
+
+def _convert(number: float, unit: str, dimension: str, shown: str = "") -> float:
+    """``number`` in ``unit`` converted to the SI unit of ``dimension`` by pint; :class:`UnitError` naming
+    ``shown`` (the value as the user wrote it) or the unit for another dimension or an unknown unit."""
     try:
-        quantity = ureg.Quantity(number, unit_text)
-        return float(quantity.to(target).magnitude)
+        return float(ureg.Quantity(number, unit).to(_si_unit(dimension)).magnitude)
     except pint.errors.DimensionalityError:
         allowed = SI_UNITS[dimension] or "no unit"
-        raise UnitError(
-            f"{value!r} is not a {dimension} (expected units convertible to {allowed!r})"
-        ) from None
+        raise UnitError(f"{shown or repr(unit)} is not a {dimension} (expected units convertible to {allowed!r})"
+                        ) from None
     except (pint.errors.UndefinedUnitError, AttributeError, TypeError, ValueError, AssertionError) as exc:
-        raise UnitError(f"unknown unit {unit_text!r} in {value!r} ({exc})") from None
+        raise UnitError(f"unknown unit {unit!r}{f' in {shown}' if shown else ''} ({exc})") from None
 
 
 def unit_factor(unit: str, dimension: str) -> tuple[float, float]:
@@ -101,16 +104,8 @@ def unit_factor(unit: str, dimension: str) -> tuple[float, float]:
     non-zero for temperatures only: degC, degF); :class:`UnitError` for an unknown unit or another dimension."""
     if dimension not in SI_UNITS:
         raise KeyError(f"unknown dimension {dimension!r}")
-    target = SI_UNITS[dimension] or "dimensionless"
-    try:
-        zero = ureg.Quantity(0.0, unit).to(target).magnitude if dimension == "temperature" else 0.0
-        one = ureg.Quantity(1.0, unit).to(target).magnitude
-    except pint.errors.DimensionalityError:
-        raise UnitError(f"unit mismatch: {unit!r} is not a {dimension} (expected units convertible to "
-                        f"{SI_UNITS[dimension] or 'no unit'!r})") from None
-    except (pint.errors.UndefinedUnitError, AttributeError, TypeError, ValueError, AssertionError) as exc:
-        raise UnitError(f"unknown unit {unit!r} ({exc})") from None
-    return float(one - zero), float(zero)
+    zero = _convert(0.0, unit, dimension) if dimension == "temperature" else 0.0
+    return _convert(1.0, unit, dimension) - zero, zero
 
 
 def difference_to_si(value: object, dimension: str, unit: str = "") -> float:

@@ -34,6 +34,7 @@ import numpy as np
 from ..model import Engine
 from ..periodic.collocation import CollocationProblem
 from ..periodic.pss import PSSResult
+from ..physics.geometry import circle_area
 from ..summary import is_heat_source
 from .space import DesignSpace
 
@@ -258,12 +259,12 @@ class DesignFigures:
                     stroke = _stroke(*rows(f"x.{column.name}"))
                     path = f"columns.{column.name}.branches.{column.branches[0].name}.diameter"
                     d = engine.param_value(path, p)
-                    area, d_area = math.pi * d * d / 4, math.pi * d / 2 * S[engine.param_index(path)]
+                    area, d_area = circle_area(d), math.pi * d / 2 * S[engine.param_index(path)]  # dA/dd = pi d/2
                     total += area * stroke.value
                     grad += d_area * stroke.value + area * stroke.value_gradient
                 out[metric] = Figure(np.array([total]), grad[None, :])
             elif head == "water_volume_m3":
-                out[metric] = _water_volume(engine, p, S)
+                out[metric] = water_volume(engine, p, S)
             else:  # pragma: no cover - metric names are checked when the study is loaded
                 raise ValueError(metric_problem(metric, engine) or f"unknown metric {metric!r}")
         return out
@@ -274,8 +275,10 @@ def _stroke(x: np.ndarray, dx: np.ndarray) -> Figure:
     return Figure(np.array([x[hi] - x[lo]]), (dx[hi] - dx[lo])[None, :])
 
 
-def _water_volume(engine: Engine, p: np.ndarray, S: np.ndarray) -> Figure:
-    """Liquid volume at rest: sum of pi d^2/4 L over the branches (rest level) and segments (length), m^3."""
+def water_volume(engine: Engine, p: np.ndarray, S: np.ndarray | None = None) -> Figure:
+    """Liquid volume at rest: sum of pi d^2/4 L over the branches (rest level) and segments (length), m^3,
+    and its gradient through ``S`` = dp/du (no gradient columns without ``S``)."""
+    S = np.zeros((len(p), 0)) if S is None else S
     total, grad = 0.0, np.zeros(S.shape[1])
     for column in engine.config.columns:
         base = f"columns.{column.name}"
@@ -283,11 +286,10 @@ def _water_volume(engine: Engine, p: np.ndarray, S: np.ndarray) -> Figure:
         parts += [(f"{base}.segments.{s.name}.diameter", f"{base}.segments.{s.name}.length") for s in column.segments]
         for dpath, lpath in parts:
             d, length = engine.param_value(dpath, p), engine.param_value(lpath, p)
-            total += math.pi * d * d / 4 * length
-            grad += math.pi * d / 2 * length * S[engine.param_index(dpath)] + math.pi * d * d / 4 * S[
-                engine.param_index(lpath)]
+            total += circle_area(d) * length  # d(A L) = pi d/2 L dd + A dL
+            grad += math.pi * d / 2 * length * S[engine.param_index(dpath)] + circle_area(d) * S[engine.param_index(lpath)]
     return Figure(np.array([total]), grad[None, :])
 
 
 __all__ = ["ALONG", "DIFFERENTIABLE", "GEOMETRIC", "SCALAR", "CycleFigures", "DesignFigures", "Figure",
-           "metric_problem"]
+           "metric_problem", "water_volume"]

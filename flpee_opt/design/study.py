@@ -334,22 +334,20 @@ def metric_value(metrics, metric: str, space: DesignSpace | None = None, p=None)
 
 
 def derived_metric(engine, p, metric: str, metrics=None) -> float | None:
+    """``water_volume_m3`` (liquid at rest, :func:`~flpee_opt.design.figures.water_volume`) or
+    ``swept_volume_m3`` (sum over the columns of the first branch's area times the stroke, m^3)."""
+    from ..physics.geometry import circle_area
+    from .figures import water_volume
+
+    if metric == "water_volume_m3":
+        return float(water_volume(engine, p).values[0])
     total = 0.0
     for column in engine.config.columns:
-        base = f"columns.{column.name}"
-        if metric == "water_volume_m3":
-            for b in column.branches:
-                d = engine.param_value(f"{base}.branches.{b.name}.diameter", p)
-                total += math.pi * d * d / 4 * engine.param_value(f"{base}.branches.{b.name}.rest_level", p)
-            for s in column.segments:
-                d = engine.param_value(f"{base}.segments.{s.name}.diameter", p)
-                total += math.pi * d * d / 4 * engine.param_value(f"{base}.segments.{s.name}.length", p)
-        elif metric == "swept_volume_m3":
-            stroke = (metrics.stroke_m or {}).get(column.name) if metrics is not None else None
-            if stroke is None:
-                return None
-            d = engine.param_value(f"{base}.branches.{column.branches[0].name}.diameter", p)
-            total += math.pi * d * d / 4 * stroke
+        stroke = (metrics.stroke_m or {}).get(column.name) if metrics is not None else None
+        if stroke is None:
+            return None
+        total += circle_area(engine.param_value(f"columns.{column.name}.branches.{column.branches[0].name}.diameter",
+                                                p)) * stroke
     return total
 
 
