@@ -101,24 +101,24 @@ def time_stepping(engine, ref: np.ndarray, max_cycles: int, limit_s: float, p: n
             tol = None
             while True:
                 n_before = len(stamps)
-                live: dict[str, list] = {}
+                partial: list[tuple[float, np.ndarray]] = []
 
-                def progress(n, t, estimate, live=live):
+                def progress(n, t, estimate):
                     stamps.append(time.perf_counter())
-                    if "sections" not in live:
-                        # keep a reference to the run's own section list (read only), so that the sections
-                        # survive a run interrupted by the wall-time limit
-                        live["sections"] = sys._getframe(1).f_locals.get("sections")
+
+                def observer(record, partial=partial):
+                    # the run's sections as they happen, so that they survive a run interrupted by the
+                    # wall-time limit
+                    if record.kind == "section":
+                        partial.append((record.time, record.x))
 
                 remaining = max_cycles - max(len(sections) - 1, 0)
                 try:
                     res = sim.run(until_periodic=True, max_cycles=max(remaining, 2), x0=x0, u0=u0, tolerance=tol,
-                                  progress=progress)
+                                  progress=progress, observer=observer)
                 except BaseException:
-                    partial = live.get("sections")
-                    if isinstance(partial, list):
-                        sections.extend((t_offset + t, x) for t, x, _ in partial)
-                        del stamps[n_before + len(partial):]
+                    sections.extend((t_offset + t, x) for t, x in partial)
+                    del stamps[n_before + len(partial):]
                     raise
                 statuses.append(res.status)
                 messages.append(res.message)
