@@ -7,6 +7,7 @@ References: the run's own ``SimulationResult`` (events, sections, convergence, c
 
 from __future__ import annotations
 
+import itertools
 import math
 from pathlib import Path
 
@@ -51,8 +52,8 @@ def check_against_result(result: SimulationResult, records: list[Observation]) -
     assert sections[-1].cycles == result.cycles
     assert max(r.cycles for r in records) == result.cycles
     # the records come in time order, and the cycle count never goes down
-    assert all(b.time >= a.time for a, b in zip(records, records[1:]))
-    assert all(b.cycles >= a.cycles for a, b in zip(records, records[1:]))
+    assert all(b.time >= a.time for a, b in itertools.pairwise(records))
+    assert all(b.cycles >= a.cycles for a, b in itertools.pairwise(records))
 
 
 def test_observer_agrees_with_result_until_periodic(u_engine):

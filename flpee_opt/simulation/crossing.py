@@ -56,7 +56,8 @@ class CrossingLocator:
         self._g = engine.roots
         g_expr = engine.roots(engine.x, engine.u, engine.p)
         rhs_expr = engine.rhs(engine.x, engine.u, engine.p)
-        self._gdot_fn = ca.Function("roots_dot", [engine.x, engine.u, engine.p], [ca.jtimes(g_expr, engine.x, rhs_expr)])
+        self._gdot_fn = ca.Function("roots_dot", [engine.x, engine.u, engine.p],
+                                    [ca.jtimes(g_expr, engine.x, rhs_expr)])
         self.root_info = engine.root_info
         self._layout = engine.layout
         self.is_limit = np.array([info.kind == "limit" for info in self.root_info], dtype=bool)
