@@ -45,9 +45,10 @@ from typing import Any, Literal
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, Field, ValidationError, field_validator, model_validator
 
-from ..config import ModelError, format_pydantic_errors, override_items, read_yaml_mapping
+from ..config import ModelError, override_items
+from ..schema import Strict, format_pydantic_errors, read_yaml_mapping
 from ..units import _NUMBER_UNIT, SI_UNITS, UnitError, to_si, ureg
 
 
@@ -58,11 +59,7 @@ class RecordError(ValueError):
 # --------------------------------------------------------------------------------------------------
 # metadata schema
 # --------------------------------------------------------------------------------------------------
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-
-class Measures(_Strict):
+class Measures(Strict):
     """What a channel measures in the model."""
 
     output: str | None = None
@@ -86,7 +83,7 @@ class Measures(_Strict):
         return self
 
 
-class Calibration(_Strict):
+class Calibration(Strict):
     """physical = gain * reading + offset (offset in the channel unit)."""
 
     gain: float = 1.0
@@ -94,7 +91,7 @@ class Calibration(_Strict):
     reference: str = ""  # certificate, date, ...
 
 
-class ChannelMeta(_Strict):
+class ChannelMeta(Strict):
     column: str | None = None  # CSV column (default: the channel name)
     quantity: str
     unit: str
@@ -121,7 +118,7 @@ class ChannelMeta(_Strict):
         return value
 
 
-class RecordMeta(_Strict):
+class RecordMeta(Strict):
     record: str | None = None
     engine: str | None = None
     set: dict[str, Any] | list[str] = Field(default_factory=dict)
@@ -460,7 +457,7 @@ def load_metadata(path: str | Path) -> RecordMeta:
 
 def validate_strict(schema: type[BaseModel], raw: dict[str, Any], title: str, error: type[Exception]) -> Any:
     """``schema.model_validate(raw)``; a validation error becomes ``error`` with the engine loader's message
-    format (:func:`flpee_opt.config.format_pydantic_errors`)."""
+    format (:func:`flpee_opt.schema.format_pydantic_errors`)."""
     try:
         return schema.model_validate(raw)
     except ValidationError as exc:

@@ -44,7 +44,8 @@ from typing import Any, Literal
 
 from pydantic import Field, create_model, model_validator
 
-from ..config import ModelError, load_model, parameter_table, read_yaml_mapping
+from ..config import ModelError, load_model, parameter_table
+from ..schema import Strict, read_yaml_mapping
 from ..units import UnitError, to_si, ureg
 from .estimator import (
     CalibrationResult,
@@ -54,7 +55,7 @@ from .estimator import (
     RecordFit,
     fit,
 )
-from .records import _Strict, load_record, validate_strict
+from .records import load_record, validate_strict
 from .synthetic import spec_from_dict, synthetic_record
 
 
@@ -62,7 +63,7 @@ class StudyError(ValueError):
     """The study file is invalid."""
 
 
-class RecordEntry(_Strict):
+class RecordEntry(Strict):
     file: str | None = None
     metadata: str | None = None
     synthetic: dict[str, Any] | None = None
@@ -78,13 +79,13 @@ class RecordEntry(_Strict):
         return self
 
 
-class ChannelEntry(_Strict):
+class ChannelEntry(Strict):
     weight: float = Field(default=1.0, gt=0)
     offset: Literal["estimate", "none"] | float | str = "none"
     float_sink: Literal["estimate", "none"] | float | str = "none"
 
 
-class ParameterEntry(_Strict):
+class ParameterEntry(Strict):
     initial: float | str  # 'record': each record's own value (per-record parameters)
     lower: float | str | None = None
     upper: float | str | None = None
@@ -92,7 +93,7 @@ class ParameterEntry(_Strict):
     per_record: bool = False
 
 
-def _estimator_entry() -> type[_Strict]:
+def _estimator_entry() -> type[Strict]:
     """The ``estimator:`` block of a study file: the fields of :class:`EstimatorOptions` (the one definition),
     quantities as numbers or strings with units (converted by :func:`estimator_options`), ``auto`` for the
     fields whose None means automatic."""
@@ -106,7 +107,7 @@ def _estimator_entry() -> type[_Strict]:
             entries[f.name] = (typing.Union[(*kept, Literal["auto"])], "auto")
         else:
             entries[f.name] = (hints[f.name], f.default)
-    return create_model("EstimatorEntry", __base__=_Strict, __doc__=_estimator_entry.__doc__, **entries)
+    return create_model("EstimatorEntry", __base__=Strict, __doc__=_estimator_entry.__doc__, **entries)
 
 
 EstimatorEntry = _estimator_entry()
@@ -126,7 +127,7 @@ def estimator_options(entry: Any) -> EstimatorOptions:
     return EstimatorOptions(**values)
 
 
-class StudyModel(_Strict):
+class StudyModel(Strict):
     name: str
     description: str = ""
     engine: str

@@ -184,9 +184,9 @@ def write_record(t: np.ndarray, columns: dict[str, np.ndarray], meta: RecordMeta
 
     csv_path = Path(csv_path)
     csv_path.parent.mkdir(parents=True, exist_ok=True)
-    meta = meta.model_copy(deep=True)
     if meta.engine:
-        meta.engine = os.path.relpath(Path(meta.engine).resolve(), csv_path.parent.resolve())
+        relative = os.path.relpath(Path(meta.engine).resolve(), csv_path.parent.resolve())
+        meta = meta.model_copy(update={"engine": relative})
     pd.DataFrame({meta.time_column: t, **columns}).to_csv(csv_path, index=False, float_format="%.9g")
     csv_path.with_suffix(".yaml").write_text(dump_metadata(meta))
     return csv_path
