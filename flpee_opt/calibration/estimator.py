@@ -55,7 +55,10 @@ from .statistics import CalibrationResult, RecordFitResult, analyse  # noqa: F40
 # After a continuation the final-width solve only brings the estimate closer for the exact-model refinement, which
 # finishes the job: it is capped.  Where it converges (the shipped studies) it takes 8 to 10 iterations; where it
 # does not (benchmarks/calibration_speed.py: a cycle of period 8, whatever the substeps, the width or the stuck
-# schedule), more iterations bring nothing and its estimate loses against the continuation's.
+# schedule), more iterations bring nothing and its estimate loses against the continuation's.  There the lifted
+# Gauss-Newton iteration is locally divergent (IPOPT with the exact Hessian converges in 7 iterations; no line-search,
+# scaling or warm-start option of IPOPT stops the cycle), because of the creep the stuck schedule's margin allows
+# before the final rest (exact.shrink).
 FINAL_STAGE_MAX_ITER = 20
 
 

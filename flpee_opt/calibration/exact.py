@@ -35,8 +35,13 @@ STEP_TOLERANCE = 0.01  # converged when every step is below this fraction of its
 
 def shrink(a: float, b: float) -> tuple[float, float]:
     """A stuck interval shrunk by a margin at both ends.  Freezing a column that should still move (or move
-    again) would bias the fit, and lock the schedule onto a wrong stick time; leaving it to the smoothed
-    friction for a moment longer costs nothing (it creeps at ~w: micrometres)."""
+    again) would bias the fit, and lock the schedule onto a wrong stick time; in the margin the smoothed
+    friction holds the column, which creeps at ~w (more near the breakaway force: v = w s / sqrt(1 - s^2),
+    s = |force| / dry force).  That is not negligible at the final width: on benchmarks/calibration_speed.py
+    (w = 1e-4 m/s) the column creeps 0.17 mm (0.6 of the lidar noise) in the 1 s before its final rest is frozen,
+    and the final-width solve cycles; a margin bounded by the creep (0.1 s) cures that (4 iterations) but on the
+    TUS12a 1 N record locks onto the continuation estimate's inaccurate stick time (the refinement then ends in
+    another local minimum, +17 standard errors), so the margin stays (see estimator.FINAL_STAGE_MAX_ITER)."""
     margin = min(STICK_MARGIN, 0.25 * (b - a)) if math.isfinite(b) else STICK_MARGIN
     return a + margin, (b - margin if math.isfinite(b) else b)
 
