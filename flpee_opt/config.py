@@ -360,8 +360,11 @@ class Smoothing(Strict):
 
     - ``pressure_width`` (Pa, default 20 Pa): the orifice law (Saint-Venant-Wantzel flow through every
       valve) is regularised within this pressure difference of equal pressures, and a check valve's
-      opening within this much of its crack pressure.  20 Pa is 1e-4 of the working pressure: the
-      verification cases see it at the 1e-4 level only where the flow reverses (TUS12c).
+      opening within this much of its crack pressure.  20 Pa is 1e-4 of the working pressure; the
+      verification cases see it at the 1e-4 level only where the flow reverses (TUS12c), but the shipped
+      engines' valves run at pressure drops of tens to hundreds of Pa, where it is not negligible: their
+      net power rises by about 1 % at 5 Pa and 1.6 % at 1.25 Pa (U-engine 3.234 / 3.264 / 3.282 W,
+      W-engine 26.39 / 26.66 / 26.82 W).  Smaller widths cost the periodic solve more map steps.
     - ``velocity_width`` (m/s, default 1 mm/s): the sign of the column velocity in the dry-friction
       force of the smooth formulations (collocation, calibration) and the |v| of the Blasius wall law.
       The time-stepping simulator uses the sharp sign (it locates the stops as events).

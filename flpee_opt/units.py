@@ -42,6 +42,7 @@ SI_UNITS: dict[str, str] = {
     "energy": "J",
     "mass_flow": "kg/s",
     "frequency": "1/s",
+    "time_squared": "s^2",  # a float's sink gain (m per m/s^2: s^2), calibration and validation files
 }
 
 
@@ -88,13 +89,14 @@ def to_si(value: object, dimension: str) -> float:
 
 def _convert(number: float, unit: str, dimension: str, shown: str = "") -> float:
     """``number`` in ``unit`` converted to the SI unit of ``dimension`` by pint; :class:`UnitError` naming
-    ``shown`` (the value as the user wrote it) or the unit for another dimension or an unknown unit."""
+    ``shown`` (the value as the user wrote it) for another dimension or an unknown unit (without ``shown``:
+    "unit mismatch: 'bar' is not a length ...", "unknown unit 'xyz' ...")."""
     try:
         return float(ureg.Quantity(number, unit).to(_si_unit(dimension)).magnitude)
     except pint.errors.DimensionalityError:
         allowed = SI_UNITS[dimension] or "no unit"
-        raise UnitError(f"{shown or repr(unit)} is not a {dimension} (expected units convertible to {allowed!r})"
-                        ) from None
+        raise UnitError(f"{shown or f'unit mismatch: {unit!r}'} is not a {dimension} (expected units convertible "
+                        f"to {allowed!r})") from None
     except (pint.errors.UndefinedUnitError, AttributeError, TypeError, ValueError, AssertionError) as exc:
         raise UnitError(f"unknown unit {unit!r}{f' in {shown}' if shown else ''} ({exc})") from None
 

@@ -47,9 +47,10 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, Field, ValidationError, field_validator, model_validator
 
+from .. import units
 from ..config import ModelError, override_items
 from ..schema import Strict, format_pydantic_errors, read_yaml_mapping
-from ..units import _NUMBER_UNIT, SI_UNITS, UnitError, to_si, ureg
+from ..units import SI_UNITS, UnitError, difference_to_si, to_si
 
 
 class RecordError(ValueError):
@@ -138,7 +139,7 @@ class RecordMeta(Strict):
         return value
 
 
-def _quantity_to_si(value: float | str, unit: str, dimension: str, what: str) -> float:
+def value_to_si(value: float | str, unit: str, dimension: str, what: str) -> float:
     """A number in ``unit`` (or a string with its own unit) as an SI value of ``dimension``."""
     if isinstance(value, str):
         try:
@@ -149,38 +150,24 @@ def _quantity_to_si(value: float | str, unit: str, dimension: str, what: str) ->
     return float(value) * scale + shift
 
 
-def _difference_in_unit(value: float | str, unit: str, dimension: str) -> float:
+def difference_in_unit(value: float | str, unit: str, dimension: str) -> float:
     """A difference (noise level, offset) given as a number in ``unit`` or a string with its own unit,
     expressed in ``unit`` (temperature differences convert by scale only: 1 degC = 1 K)."""
     if not isinstance(value, str):
         return float(value)
-    m = _NUMBER_UNIT.match(value)
-    if m is None:
-        raise RecordError(f"cannot read {value!r} as '<number> <unit>'")
-    number, own = float(m.group(1)), m.group(2)
-    if not own:
-        return number
-    own_scale = unit_factor(own, dimension)[0]
-    return number * own_scale / unit_factor(unit, dimension)[0]
+    try:
+        return difference_to_si(value, dimension, unit) / unit_factor(unit, dimension)[0]
+    except UnitError as exc:
+        raise RecordError(str(exc)) from None
 
 
 def unit_factor(unit: str, dimension: str, what: str = "") -> tuple[float, float]:
-    """(scale, shift) with SI = scale * value + shift for a value in ``unit`` of ``dimension``."""
-    target = SI_UNITS[dimension]
+    """(scale, shift) with SI = scale * value + shift for a value in ``unit`` of ``dimension``
+    (:func:`flpee_opt.units.unit_factor`; a :class:`RecordError` prefixed by ``what``)."""
     try:
-        if dimension == "temperature":
-            zero = ureg.Quantity(0.0, unit).to("K").magnitude
-            one = ureg.Quantity(1.0, unit).to("K").magnitude
-            return float(one - zero), float(zero)
-        q = ureg.Quantity(1.0, unit)
-        scale = q.to(target).magnitude if target else q.to("dimensionless").magnitude
-        return float(scale), 0.0
-    except Exception as exc:  # noqa: BLE001 - pint raises several error types
-        kind = type(exc).__name__
-        if "Dimensionality" in kind:
-            raise RecordError(f"{what}unit mismatch: {unit!r} is not a {dimension} "
-                              f"(expected units convertible to {target or 'no unit'!r})") from None
-        raise RecordError(f"{what}unknown unit {unit!r} ({exc})") from None
+        return units.unit_factor(unit, dimension)
+    except UnitError as exc:
+        raise RecordError(f"{what}{exc}") from None
 
 
 # --------------------------------------------------------------------------------------------------
@@ -419,12 +406,12 @@ class Record:
                                               for v in args.pop("window"))
             for key in ("rate", "cutoff"):
                 if isinstance(args.get(key), str):
-                    args[key] = float(ureg.Quantity(args[key]).to("Hz").magnitude)
+                    args[key] = value_to_si(args[key], "Hz", "frequency", f"{self.name}: {kind}.{key}: ")
             if kind == "remove_offset" and "value" in args:
                 ch = args.get("channel")
                 rec._need(ch)
                 meta = rec.meta.channels[ch]
-                args["value"] = _quantity_to_si(args["value"], meta.unit, meta.quantity, f"{rec.name}: ")
+                args["value"] = value_to_si(args["value"], meta.unit, meta.quantity, f"{rec.name}: ")
             try:
                 rec = fn(**args)
             except TypeError as exc:
@@ -530,14 +517,14 @@ def load_record(csv_path: str | Path, meta_path: str | Path | None = None, engin
         scale, shift = unit_factor(ch.unit, ch.quantity, where)
         cal = ch.calibration
         try:
-            cal_offset = _difference_in_unit(cal.offset, ch.unit, ch.quantity)
+            cal_offset = difference_in_unit(cal.offset, ch.unit, ch.quantity)
         except RecordError as exc:
             raise RecordError(f"{where}calibration.offset: {exc}") from None
         physical = cal.gain * v + cal_offset
         raw[name] = _readonly(v)
         values[name] = scale * physical + shift
         try:
-            sigma = _difference_in_unit(ch.noise, ch.unit, ch.quantity) * scale
+            sigma = difference_in_unit(ch.noise, ch.unit, ch.quantity) * scale
         except RecordError as exc:
             raise RecordError(f"{where}noise: {exc}") from None
         if not sigma > 0:

@@ -46,7 +46,7 @@ from pydantic import Field, create_model, model_validator
 
 from ..config import ModelError, load_model, parameter_table
 from ..schema import Strict, read_yaml_mapping
-from ..units import UnitError, to_si, ureg
+from ..units import UnitError, to_si
 from .estimator import (
     CalibrationResult,
     ChannelFit,
@@ -188,8 +188,8 @@ def build_problem(study: StudyModel, base: Path) -> dict[str, Any]:
         fs = ch.float_sink
         if isinstance(fs, str) and fs not in ("estimate", "none"):
             try:
-                fs = float(ureg.Quantity(fs).to("s^2").magnitude)
-            except Exception:  # noqa: BLE001 - pint raises several error types
+                fs = to_si(fs, "time_squared")
+            except UnitError:
                 raise StudyError(f"channels.{name}.float_sink: use 'estimate', 'none' or a gain in s^2 (got {fs!r})") from None
         channels.append(ChannelFit(name, weight=ch.weight, offset=offset, float_sink=fs))
     params = []

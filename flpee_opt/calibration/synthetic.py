@@ -39,14 +39,14 @@ import numpy as np
 from ..config import load_model
 from ..model import build_engine
 from ..simulate import Simulator
-from ..units import to_si, ureg
+from ..units import to_si
 from .measurement import output_and_acceleration
 from .records import (
     ChannelMeta,
     Measures,
     Record,
     RecordMeta,
-    _difference_in_unit,
+    difference_in_unit,
     dump_metadata,
     record_from_arrays,
     resolve_channel,
@@ -79,9 +79,9 @@ class SyntheticChannel:
         data = dict(data)
         for key in ("noise", "offset"):
             if isinstance(data.get(key), str):
-                data[key] = _difference_in_unit(data[key], data["unit"], data["quantity"])
+                data[key] = difference_in_unit(data[key], data["unit"], data["quantity"])
         if isinstance(data.get("float_sink"), str):
-            data["float_sink"] = float(ureg.Quantity(data["float_sink"]).to("s^2").magnitude)
+            data["float_sink"] = to_si(data["float_sink"], "time_squared")
         return cls(name=name, **data)
 
 
@@ -211,7 +211,7 @@ def spec_from_dict(data: dict[str, Any], base: Path | None = None) -> SyntheticS
         if isinstance(data.get(key), str):
             data[key] = to_si(data[key], "time")
     if isinstance(data.get("rate"), str):
-        data["rate"] = float(ureg.Quantity(data["rate"]).to("Hz").magnitude)
+        data["rate"] = to_si(data["rate"], "frequency")
     known = set(SyntheticSpec.__dataclass_fields__) - {"engine", "channels"}
     extra = set(data) - known
     if extra:

@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from ..calibration.records import Measures, RecordMeta, _difference_in_unit, _quantity_to_si
+from ..calibration.records import Measures, RecordMeta, difference_in_unit, value_to_si
 
 RULES = ("timestamp", "gap", "nan", "noise", "drift", "range", "cylinder")
 
@@ -128,13 +128,13 @@ def channel_limits(meta: RecordMeta, scales: dict[str, Any], config=None) -> dic
         if ch.range is not None:
             if len(ch.range) != 2:
                 raise ValueError(f"channel {name!r}: range must be [low, high] (got {ch.range!r})")
-            lo, hi = (_quantity_to_si(v, ch.unit, ch.quantity, f"channel {name!r}: range: ") for v in ch.range)
+            lo, hi = (value_to_si(v, ch.unit, ch.quantity, f"channel {name!r}: range: ") for v in ch.range)
             lim.range = (min(lo, hi), max(lo, hi))
         if ch.steady is not None and ch.steady is not False:
             if ch.steady is True:
                 lim.steady = math.nan
             else:
-                lim.steady = abs(_difference_in_unit(ch.steady, ch.unit, ch.quantity) * sc.scale)
+                lim.steady = abs(difference_in_unit(ch.steady, ch.unit, ch.quantity) * sc.scale)
         bounds = _cylinder_bounds(config, ch.measures)
         if bounds is not None and ch.quantity == "length":
             lim.cylinder, lim.cylinder_what = bounds

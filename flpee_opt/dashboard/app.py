@@ -92,11 +92,10 @@ class Bench:
                 rate = live.meta.acquisition_rate
                 period = None
                 if rate is not None:
-                    from ..units import ureg
+                    from ..units import UnitError, to_si
                     try:
-                        hz = float(rate) if not isinstance(rate, str) else float(ureg.Quantity(rate).to("Hz").magnitude)
-                        period = 1.0 / hz
-                    except Exception:  # noqa: BLE001
+                        period = 1.0 / to_si(rate, "frequency")
+                    except (UnitError, ZeroDivisionError):
                         period = None
                 run.monitor = AnomalyMonitor(limits, live.time_column, period)
                 if config is None and why:

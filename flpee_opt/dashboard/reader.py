@@ -27,7 +27,7 @@ from ..calibration.records import (
     ChannelMeta,
     RecordError,
     RecordMeta,
-    _difference_in_unit,
+    difference_in_unit,
     load_metadata,
     unit_factor,
 )
@@ -50,8 +50,8 @@ class ChannelScale:
     def from_meta(cls, name: str, meta: ChannelMeta) -> ChannelScale:
         where = f"channel {name!r}: "
         scale, shift = unit_factor(meta.unit, meta.quantity, where)
-        offset = _difference_in_unit(meta.calibration.offset, meta.unit, meta.quantity)
-        noise = _difference_in_unit(meta.noise, meta.unit, meta.quantity) * scale
+        offset = difference_in_unit(meta.calibration.offset, meta.unit, meta.quantity)
+        noise = difference_in_unit(meta.noise, meta.unit, meta.quantity) * scale
         return cls(name, meta.column or name, meta, float(meta.calibration.gain), offset, scale, shift, float(noise))
 
     def to_si(self, reading: np.ndarray) -> np.ndarray:

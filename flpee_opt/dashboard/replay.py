@@ -16,7 +16,7 @@ from pathlib import Path
 import yaml
 
 from ..calibration.records import load_metadata
-from ..units import ureg
+from ..units import UnitError, to_si
 
 
 class ReplayError(ValueError):
@@ -66,8 +66,8 @@ def _rate(meta) -> float | None:
     if r is None:
         return None
     try:
-        return float(r) if not isinstance(r, str) else float(ureg.Quantity(r).to("Hz").magnitude)
-    except Exception:  # noqa: BLE001
+        return to_si(r, "frequency")
+    except UnitError:
         return None
 
 

@@ -308,9 +308,8 @@ def validate_record(study: StudyModel, base: Path, entry: RecordEntry, params: l
         where = f"channels.{ch_name}"
         offset = _difference_si(ce.offset, cm.unit, cm.quantity, f"{where}.offset")
         try:
-            k_f = float(ureg.Quantity(ce.float_sink).to("s^2").magnitude) if isinstance(ce.float_sink, str) \
-                else float(ce.float_sink)
-        except Exception:  # noqa: BLE001
+            k_f = to_si(ce.float_sink, "time_squared")
+        except UnitError:
             raise ValidationStudyError(f"{where}.float_sink: {ce.float_sink!r} is not a time squared "
                                        "(e.g. '2e-3 s^2')") from None
         if k_f < 0:
