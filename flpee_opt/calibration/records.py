@@ -228,7 +228,8 @@ def resolve_channel(engine, name: str, meta: ChannelMeta, where: str = "") -> Re
 # --------------------------------------------------------------------------------------------------
 # the record
 # --------------------------------------------------------------------------------------------------
-def _readonly(a: np.ndarray) -> np.ndarray:
+def readonly(a: np.ndarray) -> np.ndarray:
+    """A read-only float copy of ``a`` (a record's samples are never changed in place)."""
     a = np.array(a, dtype=float, copy=True)
     a.flags.writeable = False
     return a
@@ -521,7 +522,7 @@ def load_record(csv_path: str | Path, meta_path: str | Path | None = None, engin
         except RecordError as exc:
             raise RecordError(f"{where}calibration.offset: {exc}") from None
         physical = cal.gain * v + cal_offset
-        raw[name] = _readonly(v)
+        raw[name] = readonly(v)
         values[name] = scale * physical + shift
         try:
             sigma = difference_in_unit(ch.noise, ch.unit, ch.quantity) * scale
@@ -533,7 +534,7 @@ def load_record(csv_path: str | Path, meta_path: str | Path | None = None, engin
     engine_path = None
     if meta.engine:
         engine_path = (meta_path.parent / meta.engine).resolve()
-    rec = Record(name=meta.record or csv_path.stem, meta=meta, source=src, raw_t=_readonly(t), raw=raw,
+    rec = Record(name=meta.record or csv_path.stem, meta=meta, source=src, raw_t=readonly(t), raw=raw,
                  t=np.array(t), values=values, mask={k: np.ones(len(t), dtype=bool) for k in values},
                  noise=noise, engine_path=engine_path)
     if engine is not None:

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from ..calibration.records import Record, RecordError, _readonly
+from ..calibration.records import Record, RecordError, readonly
 from .reader import LiveRecord
 
 # preprocessing steps the page offers (the calibration study's names) plus the view-only normalisation
@@ -49,8 +49,8 @@ def view_record(live: LiveRecord, steps: list[dict[str, Any]]) -> tuple[Record |
     if len(t) < 2:
         return None, []
     noise = {k: ch.noise_si for k, ch in live.channels.items()}
-    raw = {k: _readonly(live.channels[k].to_unit(v)) for k, v in values.items()}  # calibrated, channel unit
-    rec = Record(name=live.name, meta=live.meta, source=str(live.csv_path), raw_t=_readonly(t), raw=raw,
+    raw = {k: readonly(live.channels[k].to_unit(v)) for k, v in values.items()}  # calibrated, channel unit
+    rec = Record(name=live.name, meta=live.meta, source=str(live.csv_path), raw_t=readonly(t), raw=raw,
                  t=np.array(t), values={k: np.array(v) for k, v in values.items()},
                  mask={k: np.ones(len(t), dtype=bool) for k in values}, noise=noise)
     if any(not np.all(np.isfinite(v)) for v in values.values()):
