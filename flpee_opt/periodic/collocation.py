@@ -232,8 +232,6 @@ class CollocationProblem(CondensedNewton, CycleLinearisation):
         self._sym = {"w": w, "P": P, "g": g, "q_cycle": q_cycle, "period": period}
         self._sensitivity_fn: ca.Function | None = None
         self._newton_setup(engine, S, A0, A1, D1, D[0], g_end, w, P)
-        # dg/dtheta with the tie (frequency = 1/period) for the sensitivities (``solve_tied``)
-        self._g_theta = ca.Function("g_theta", [w, P], [ca.jacobian(g, theta)]) if self.tied_idx else None
 
         # bounds: durations non-negative, masses and temperatures positive, free parameters in range
         lbx = -np.inf * np.ones(self.n_w)
@@ -320,7 +318,7 @@ class CollocationProblem(CondensedNewton, CycleLinearisation):
         newton_note = ""
         solved = None
         if square and method in ("auto", "newton"):
-            w, status, iterations, ok = self._solve_newton_tied(p, w0)
+            w, status, iterations, ok = self.solve_newton(p, w0, tied=True)
             if ok or method == "newton":
                 solved = (w, status, iterations, ok, np.zeros(self.n_g), "newton", 0.0)
             else:
@@ -376,54 +374,3 @@ class CollocationProblem(CondensedNewton, CycleLinearisation):
             mesh=dict(self.mesh), free_values={path: float(p_used[i]) for path, i in zip(self.free, self.free_idx)},
             objective=objective_value, p_nlp=self.cycle_parameters(p, w),
         )
-
-    def cycle_parameters(self, p: np.ndarray, w: np.ndarray) -> np.ndarray:
-        """``p`` with the tied frequencies (``tied_idx``: frequency_source 'cycle') set to 1/period of ``w``."""
-        p = np.array(p, dtype=float)
-        if self.tied_idx:
-            n = self.nx * (self.K + 1 + self.K * self.degree)
-            period = self.T_ref * float(np.sum(np.asarray(w, dtype=float)[n:n + self.schedule.n_phases]))
-            p[self.tied_idx] = 1.0 / period
-        return p
-
-    def solve_tied(self, data: np.ndarray, rhs: np.ndarray, w: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """Solve dg/dw x = rhs with the tie's derivative: Newton's Jacobian (nonzeros ``data``) holds the
-        parameters, so with tied frequencies the exact dg/dw is J + u v^T, v = d(1/T)/dw (-T_ref/T^2 on every
-        theta), u = dg/d(frequency) (the sum over the tied columns, which all equal 1/T): Sherman-Morrison on
-        two solves with J.  Without tied frequencies it is ``_solve_jacobian``.  The sensitivities need it
-        (``sensitivity.cycle_sensitivities``); Floquet multipliers keep J (the frequency held at 1/T, as in
-        time-stepping with that declared frequency)."""
-        y = self._solve_jacobian(data, rhs)
-        if not self.tied_idx:
-            return y
-        w = np.asarray(w, dtype=float)
-        n = self.nx * (self.K + 1 + self.K * self.degree)
-        cols = n + np.arange(self.schedule.n_phases)
-        period = self.T_ref * float(np.sum(w[cols]))
-        v0 = -self.T_ref / period**2
-        full = np.asarray(ca.DM(self._g_theta(w, p)))
-        u = (full[:, 0] - self._csc(data)[:, cols[0]].toarray().ravel()) / v0
-        v = np.zeros(self.n_w)
-        v[cols] = v0
-        z = self._solve_jacobian(data, u)
-        return y - np.outer(z, v @ y) / (1.0 + v @ z) if y.ndim == 2 else y - z * (v @ y) / (1.0 + v @ z)
-
-    def _solve_newton_tied(self, p: np.ndarray, w0: np.ndarray, tol: float = 1e-11, max_rounds: int = 20
-                           ) -> tuple[np.ndarray, str, int, bool]:
-        """Newton with the tied frequencies: Newton's Jacobian holds the parameters fixed, so the tie
-        (frequency = 1/period) is a fixed point around it: solve at the frequency of the current period,
-        update, repeat until the frequency changes by less than ``tol`` (relative).  It contracts by
-        |d ln T / d ln f| (the law's share of the period: ~1/Wo), a few rounds of one Newton step each."""
-        if not self.tied_idx:
-            return self.solve_newton(p, w0)
-        w, total = np.asarray(w0, dtype=float), 0
-        for _ in range(max_rounds):
-            p_k = self.cycle_parameters(p, w)
-            w, status, iterations, ok = self.solve_newton(p_k, w)
-            total += iterations
-            if not ok:
-                return w, status, total, False
-            change = np.max(np.abs(self.cycle_parameters(p, w)[self.tied_idx] / p_k[self.tied_idx] - 1.0))
-            if change < tol:
-                return w, status, total, True
-        return w, f"Newton_Cycle_Frequency_Not_Converged (change {change:.1e})", total, False

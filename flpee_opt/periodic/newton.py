@@ -44,6 +44,11 @@ class CondensedNewton:
         point = ca.Function("point", [xs, us, ps], [f, ca.vertcat(*jac.nonzeros())])
         self._point_map = point.map(n_pts)
         self._f_map = ca.Function("point_f", [xs, us, ps], [f]).map(n_pts)  # residual only (line search)
+        # df/d(frequency) of the laws tied to the cycle (summed over the tied parameters, all 1/period): the
+        # column of the tie in the exact Jacobian (``_tie_column``)
+        tied = list(getattr(self, "tied_idx", []))
+        self._fp_map = ca.Function("point_fp", [xs, us, ps], [ca.mtimes(ca.jacobian(f, ca.vertcat(
+            *[ps[i] for i in tied])), ca.DM.ones(len(tied)))]).map(n_pts) if tied else None
         rows_b, cols_b = jac.sparsity().get_triplet()
         rows_b, cols_b = np.asarray(rows_b), np.asarray(cols_b)
         nnz_b = rows_b.size
@@ -130,6 +135,49 @@ class CondensedNewton:
                                -(F * self._h_factor[None, :]).ravel(order="F"), np.asarray(J_end.nonzeros())])
         data = self._J_data_const + np.bincount(self._J_where_var, weights=vals, minlength=self._J_nnz)
         return g, data
+
+    def _tie_column(self, w: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """dg/d(frequency) at (w, p) for the frequencies tied to the cycle: the collocation rows -h_i df/df_w
+        at every point (the phase-end rows see the tie through their own 1/period expression, already in
+        Newton's Jacobian; continuity and periodicity do not depend on it)."""
+        nx, K, d = self.nx, self.K, self.degree
+        n_X, n_C = nx * (K + 1), nx * K * d
+        XC = w[n_X:n_X + n_C].reshape(K * d, nx).T
+        theta = w[n_X + n_C:n_X + n_C + self.schedule.n_phases]
+        FP = np.asarray(self._fp_map(XC, self._U_dm, p))
+        u = np.zeros(self.n_g)
+        u[:n_C] = (-FP * (self._h_factor * theta[self._phase_of_point])[None, :]).ravel(order="F")
+        return u
+
+    def cycle_parameters(self, p: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """``p`` with the tied frequencies (``tied_idx``: frequency_source 'cycle') set to 1/period of ``w``."""
+        p = np.array(p, dtype=float)
+        if self.tied_idx:
+            n = self.nx * (self.K + 1 + self.K * self.degree)
+            period = self.T_ref * float(np.sum(np.asarray(w, dtype=float)[n:n + self.schedule.n_phases]))
+            p[self.tied_idx] = 1.0 / period
+        return p
+
+    def solve_tied(self, data: np.ndarray, rhs: np.ndarray, w: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """Solve dg/dw x = rhs with the tie's derivative: Newton's Jacobian (nonzeros ``data``) holds the
+        parameters, so with tied frequencies the exact dg/dw is J + u v^T, v = d(1/T)/dw (-T_ref/T^2 on every
+        theta), u = dg/d(frequency) (``_tie_column``): Sherman-Morrison on one solve with J of ``rhs`` and
+        u together.  Without tied frequencies it is ``_solve_jacobian``.  Newton on a problem with tied
+        frequencies steps with it (``solve_newton(..., tied=True)``), and so do the sensitivities; the Floquet
+        multipliers keep J (the frequency held at 1/T, as in time-stepping with that declared frequency)."""
+        if not self.tied_idx:
+            return self._solve_jacobian(data, rhs)
+        w = np.asarray(w, dtype=float)
+        rhs = np.asarray(rhs, dtype=float)
+        n = self.nx * (self.K + 1 + self.K * self.degree)
+        cols = n + np.arange(self.schedule.n_phases)
+        period = self.T_ref * float(np.sum(w[cols]))
+        v = np.zeros(self.n_w)
+        v[cols] = -self.T_ref / period**2
+        both = self._solve_jacobian(data, np.column_stack([rhs.reshape(rhs.shape[0], -1), self._tie_column(w, p)]))
+        y, z = both[:, :-1], both[:, -1]
+        y = y - np.outer(z, v @ y) / (1.0 + v @ z)
+        return y.reshape(rhs.shape)
 
     def _csc(self, data: np.ndarray) -> sps.csc_matrix:
         return sps.csc_matrix((data, self._J_indices, self._J_indptr), shape=self._J_shape)
@@ -261,8 +309,11 @@ class CondensedNewton:
         return solve
 
     def solve_newton(self, p: np.ndarray, w0: np.ndarray, max_iter: int = 15, tol: float = 1e-10,
-                     ) -> tuple[np.ndarray, str, int, bool]:
+                     tied: bool = False) -> tuple[np.ndarray, str, int, bool]:
         """Damped Newton on the square system g(w) = 0 with the assembled sparse Jacobian (``_solve_jacobian``).
+        With ``tied`` (frequencies tied to the cycle, ``tied_idx``), g is evaluated at the parameters of w's
+        own period (``cycle_parameters``) and every step is solved with the tie's derivative (``solve_tied``):
+        Newton on the tied system, quadratic as without the tie.
 
         A step that would take a mass, a temperature or a phase duration through its bound is bent to halve
         the distance to the bound (projection); the step is halved until |g|_2^2 decreases by the Armijo
@@ -274,7 +325,13 @@ class CondensedNewton:
         """
 
         w = np.asarray(w0, dtype=float).copy()
-        p = np.asarray(p, dtype=float)
+        p0 = np.asarray(p, dtype=float)
+        tied = tied and bool(self.tied_idx)
+
+        def at(w_: np.ndarray) -> np.ndarray:  # the parameters of the trajectory w_
+            return self.cycle_parameters(p0, w_) if tied else p0
+
+        p = at(w)
         g, data = self._evaluate(w, p)
         merit = float(g @ g)  # the Newton step is a descent direction of |g|_2^2 (Armijo line search)
         norm = float(np.max(np.abs(g)))
@@ -285,7 +342,7 @@ class CondensedNewton:
             if norm <= tol:
                 return w, "Newton_Converged", it, True
             try:
-                dw = self._solve_jacobian(data, -g)
+                dw = self.solve_tied(data, -g, w, p) if tied else self._solve_jacobian(data, -g)
             except RuntimeError as exc:
                 return w, f"Newton_Singular_Jacobian ({exc})", it, False
             if not np.all(np.isfinite(dw)):
@@ -297,11 +354,12 @@ class CondensedNewton:
                 w_try = w + alpha * dw
                 w_try[bounded] = np.maximum(w_try[bounded], lb[bounded] + 0.5 * (w[bounded] - lb[bounded]))
                 # the full step usually passes: evaluate its Jacobian with it; shortened trials residual first
-                g_try, data_try = self._evaluate(w_try, p, jacobian=trial == 0)
+                p_try = at(w_try)
+                g_try, data_try = self._evaluate(w_try, p_try, jacobian=trial == 0)
                 merit_try = float(g_try @ g_try)
                 if np.isfinite(merit_try) and merit_try <= (1.0 - 2e-4 * alpha) * merit:
                     if data_try is None:
-                        g_try, data_try = self._evaluate(w_try, p)
+                        g_try, data_try = self._evaluate(w_try, p_try)
                     break
                 alpha *= 0.5
             else:
@@ -309,7 +367,7 @@ class CondensedNewton:
                     return w, "Newton_Converged", it, True
                 return w, f"Newton_Line_Search_Failed (max|g| {norm:.2e})", it, False
             previous = norm
-            w, g, data, merit = w_try, g_try, data_try, merit_try
+            w, p, g, data, merit = w_try, p_try, g_try, data_try, merit_try
             norm = float(np.max(np.abs(g)))
             short_steps = short_steps + 1 if alpha < self.STALL_STEP else 0
             if short_steps >= self.STALL_ITERATIONS and norm > 100.0 * tol:
