@@ -72,19 +72,25 @@ def to_si(value: object, dimension: str) -> float:
     """
     if dimension not in SI_UNITS:
         raise KeyError(f"unknown dimension {dimension!r}")
+    number, unit_text = _number_and_unit(value, f"{dimension} quantity")
+    if not unit_text:
+        return number
+    return _convert(number, unit_text, dimension, repr(value))
+
+
+def _number_and_unit(value: object, kind: str) -> tuple[float, str]:
+    """(number, unit text) of a bare number (unit "") or of a string ``"<number> <unit>"``; a boolean, another
+    type or an unreadable string is a :class:`UnitError` (``kind``: what was expected, for the message)."""
     if isinstance(value, bool):
-        raise UnitError(f"expected a {dimension} quantity, got the boolean {value!r}")
+        raise UnitError(f"expected a {kind}, got the boolean {value!r}")
     if isinstance(value, (int, float)):
-        return float(value)
+        return float(value), ""
     if not isinstance(value, str):
         raise UnitError(f"expected a number or a string with a unit, got {type(value).__name__} {value!r}")
     match = _NUMBER_UNIT.match(value)
     if match is None:
         raise UnitError(f"cannot read {value!r} as '<number> <unit>' (e.g. '40 mm', '1.8 bar')")
-    number, unit_text = float(match.group(1)), match.group(2)
-    if not unit_text:
-        return number
-    return _convert(number, unit_text, dimension, repr(value))
+    return float(match.group(1)), match.group(2)
 
 
 def _convert(number: float, unit: str, dimension: str, shown: str = "") -> float:
@@ -114,16 +120,7 @@ def difference_to_si(value: object, dimension: str, unit: str = "") -> float:
     """A difference of ``dimension`` (an offset, a noise level) in SI: a bare number is in ``unit`` (SI when
     ``unit`` is empty), a string ``"<number> <unit>"`` in its own unit.  Differences convert by the scale
     only (1 degC = 1 K of difference)."""
-    if isinstance(value, bool):
-        raise UnitError(f"expected a {dimension} difference, got the boolean {value!r}")
-    if isinstance(value, (int, float)):
-        return float(value) * (unit_factor(unit, dimension)[0] if unit else 1.0)
-    if not isinstance(value, str):
-        raise UnitError(f"expected a number or a string with a unit, got {type(value).__name__} {value!r}")
-    match = _NUMBER_UNIT.match(value)
-    if match is None:
-        raise UnitError(f"cannot read {value!r} as '<number> <unit>' (e.g. '0.5 K', '2 mbar')")
-    number, own = float(match.group(1)), match.group(2)
+    number, own = _number_and_unit(value, f"{dimension} difference")
     return number * unit_factor(own or unit, dimension)[0] if (own or unit) else number
 
 
