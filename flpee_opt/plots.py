@@ -67,9 +67,7 @@ def plot_pv_loops(engine: Engine, y: np.ndarray, path: Path, works: dict[str, fl
         ax.set_xlabel("volume (cm$^3$)")
         ax.set_ylabel("pressure (bar abs)")
         ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
     return True
 
 
@@ -84,9 +82,7 @@ def plot_convergence(estimates: list[float], path: Path, tolerance: float | None
     ax.set_xlabel("cycle")
     ax.set_ylabel("estimated distance to cycle")
     ax.grid(alpha=0.3, which="both")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def plot_sweep(frame, path: str, out: Path) -> None:
@@ -108,9 +104,7 @@ def plot_sweep(frame, path: str, out: Path) -> None:
     axes[-1].set_xlabel(path)
     for ax in axes:
         ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
+    save_figure(fig, out)
 
 
 def plot_sensitivities(sens, path: Path, title: str = "", n: int = 12) -> None:
@@ -124,8 +118,4 @@ def plot_sensitivities(sens, path: Path, title: str = "", n: int = 12) -> None:
         ax.axvline(0.0, color="k", lw=0.8)
         ax.set_xlabel(f"elasticity of {figure}  (d ln m / d ln p)")
         ax.tick_params(axis="y", labelsize=8)
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, title)
