@@ -137,27 +137,31 @@ class Tolerance:
         return self.relative * abs(measured) if self.relative is not None else float(self.absolute)
 
 
+def _check_window(win: tuple[float, float], t: np.ndarray, where: str) -> None:
+    """A time window (s) must be an interval that overlaps the record's span ``t``."""
+    if not (win[0] < win[1] and win[0] < t[-1] and win[1] > t[0]):
+        raise ValidationStudyError(f"{where}: [{win[0]:g}, {win[1]:g}] s must be an interval (start < end) that "
+                                   f"overlaps the record's span [{t[0]:.4g}, {t[-1]:.4g}] s")
+
+
 def parse_tolerance(value: float | str, unit_si: str, where: str) -> Tolerance:
     """``"2 %"`` (relative) or a quantity with a unit of ``unit_si`` (``"3 kPa"``, ``"0.05 Hz"``); a bare number
     is SI."""
     text = str(value).strip()
-    if text.endswith("%"):
-        try:
-            rel = float(text[:-1]) / 100.0
-        except ValueError:
-            raise ValidationStudyError(f"{where}: cannot read {value!r} as a percentage (e.g. '2 %')") from None
-        if not rel > 0:
-            raise ValidationStudyError(f"{where}: {value!r}: a tolerance must be positive")
-        return Tolerance(text, relative=rel)
+    relative = text.endswith("%")
     try:
-        q = ureg.Quantity(text) if isinstance(value, str) else ureg.Quantity(float(value), unit_si or "")
-        absolute = float(q.to(unit_si or "dimensionless").magnitude) if isinstance(value, str) else float(value)
-    except Exception:  # noqa: BLE001 - pint raises several error types
-        raise ValidationStudyError(f"{where}: {value!r} is not a tolerance in {unit_si!r} (give '<number> %' or a "
+        if relative:
+            number = float(text[:-1]) / 100.0
+        else:
+            q = ureg.Quantity(text) if isinstance(value, str) else ureg.Quantity(float(value), unit_si or "")
+            number = float(q.to(unit_si or "dimensionless").magnitude) if isinstance(value, str) else float(value)
+    except Exception:  # noqa: BLE001 - float() and pint raise several error types
+        raise ValidationStudyError(f"{where}: cannot read {value!r} as a percentage (e.g. '2 %')" if relative else
+                                   f"{where}: {value!r} is not a tolerance in {unit_si!r} (give '<number> %' or a "
                                    f"quantity convertible to {unit_si!r}, e.g. '2 %')") from None
-    if not absolute > 0:
+    if not number > 0:
         raise ValidationStudyError(f"{where}: {value!r}: a tolerance must be positive")
-    return Tolerance(text, absolute=absolute)
+    return Tolerance(text, relative=number) if relative else Tolerance(text, absolute=number)
 
 
 def _time(value: float | str, where: str) -> float:
@@ -337,19 +341,13 @@ def validate_record(study: StudyModel, base: Path, entry: RecordEntry, params: l
     window = (float(t[0]), float(t[-1]))
     if entry.window is not None:
         window = tuple(_time(v, f"records.{name}.window") for v in entry.window)
-    for label, win in (("window", window),):
-        if not (win[0] < win[1] and win[0] < t[-1] and win[1] > t[0]):
-            raise ValidationStudyError(f"records.{name}.{label}: [{win[0]:g}, {win[1]:g}] s must be an interval "
-                                       f"(start < end) that overlaps the record's span [{t[0]:.4g}, {t[-1]:.4g}] s")
+    _check_window(window, t, f"records.{name}.window")
     rise = None
     if entry.prediction == "transient":
         rise = (float(t[0]), float(t[0] + 0.5 * (t[-1] - t[0])))
         if entry.rise_window is not None:
             rise = tuple(_time(v, f"records.{name}.rise_window") for v in entry.rise_window)
-            if not (rise[0] < rise[1] and rise[0] < t[-1] and rise[1] > t[0]):
-                raise ValidationStudyError(f"records.{name}.rise_window: [{rise[0]:g}, {rise[1]:g}] s must be an "
-                                           f"interval (start < end) that overlaps the record's span "
-                                           f"[{t[0]:.4g}, {t[-1]:.4g}] s")
+            _check_window(rise, t, f"records.{name}.rise_window")
     result = RecordValidation(name, entry, rec, engine, "compared", "", chans, window, rise, measured=measured,
                               timings=timings)
     an = study.analysis
