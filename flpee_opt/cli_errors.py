@@ -248,22 +248,18 @@ class Options:
         return si
 
     def input_file(self, name: str, path: Path | None, what: str = "a file") -> Path | None:
-        if path is not None:
-            message = input_file_problem(Path(path), what)
-            if message:
-                self.problem(name, message, Path(path))
-        return path
+        return self._path(name, path, lambda p: input_file_problem(p, what))
 
     def output_dir(self, name: str, path: Path | None) -> Path | None:
-        if path is not None:
-            message = output_dir_problem(Path(path))
-            if message:
-                self.problem(name, message, Path(path))
-        return path
+        return self._path(name, path, output_dir_problem)
 
     def output_file(self, name: str, path: Path | None) -> Path | None:
+        return self._path(name, path, output_file_problem)
+
+    def _path(self, name: str, path: Path | None, problem_of) -> Path | None:
+        """``path`` as given; the problem ``problem_of(path)`` finds with it (a message or ''), if any, noted."""
         if path is not None:
-            message = output_file_problem(Path(path))
+            message = problem_of(Path(path))
             if message:
                 self.problem(name, message, Path(path))
         return path
