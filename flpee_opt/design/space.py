@@ -170,16 +170,16 @@ class DesignSpace:
     """
 
     def __init__(self, engine: Engine, variables: list[DesignVariable], fixed: dict[str, float] | None = None,
-                 engine_overrides: dict[str, Any] | None = None):
+                 engine_overrides: dict[str, Any] | None = None, given_engine: Engine | None = None):
         if not variables:
             raise DesignError("a design space needs at least one variable")
         self.engine = engine
         self.variables = list(variables)
         self.fixed = dict(fixed or {})
         # what the space changed in the engine definition it was given (the geometric friction laws), and
-        # that engine (``from_spec``)
+        # that engine (``from_spec``; ``engine`` itself when nothing was changed)
         self.engine_overrides = dict(engine_overrides or {})
-        self.given_engine = engine
+        self.given_engine = engine if given_engine is None else given_engine
         self._fixed_idx = {path: engine.param_index(path) for path in self.fixed}
         # the engine definition in SI, with the fixed values: every design is validated from a copy of it
         self._raw = engine.config.model_dump(mode="python", by_alias=True)
@@ -241,9 +241,7 @@ class DesignSpace:
                                             dim, lo, hi, var.log, base))
         if errors:
             raise DesignError("invalid design space:\n" + "\n".join(f"  - {e}" for e in errors))
-        space = cls(engine, variables, fixed, overrides)
-        space.given_engine = given
-        return space
+        return cls(engine, variables, fixed, overrides, given)
 
     # ---- views ---------------------------------------------------------------------------------------
     @property
