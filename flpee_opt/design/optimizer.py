@@ -391,7 +391,7 @@ class DesignOptimizer:
             return None
         problem = anchor.problem
         t0 = time.perf_counter()
-        # the collocation's own Newton (with a friction frequency tied to the period, its fixed point too)
+        # the collocation's own Newton (with a friction frequency tied to the period, on the tied system)
         sol = problem.solve(p, anchor.collocation.w + tangent @ du, method="newton")
         if not sol.success and sol.max_defect > NEARLY_CONVERGED:
             return None  # beyond the prediction's reach (typically: the event order changes)
