@@ -10,6 +10,7 @@ import numpy as np
 
 from ..model import Engine
 from .actions import TimedActions
+from .buffered import BufferedFunction
 from .crossing import CrossingLocator, RootSigns
 from .periodicity import PeriodicityMonitor, Stop
 from .results import Boundary, Event, Observation, Observer, SimulationError, SimulationResult
@@ -48,8 +49,8 @@ class Simulator:
         self.CHUNK = self._stepper.chunk
         self.nx, self.nq = self._stepper.nx, self._stepper.nq
         self._locator = CrossingLocator(engine, self._stepper, event_tolerance)
-        self._g = engine.roots
-        self._out = engine.outputs
+        self._g = BufferedFunction(engine.roots)
+        self._out = BufferedFunction(engine.outputs)
         self.root_info = engine.root_info
         self._drive_idx = [engine.output_index(f"{c.name}.F_drive") for c in engine.config.columns]
         self._layout = engine.layout
@@ -77,12 +78,12 @@ class Simulator:
         """Modes consistent with state ``x``: check-valve regimes from their lift, and for a column at rest
         the dry-friction direction of the motion it is about to start (sign of the driving force)."""
         u = np.asarray(u, dtype=float).copy()
-        g = np.asarray(self._g(x, u, self.p)).ravel()
+        g = self._g(x, u, self.p)
         for i, info in enumerate(self.root_info):
             if info.kind == "check" and info.threshold == 0:
                 lift = g[i]
                 u[self._layout.check_of(info.valve)] = 0.0 if lift < 0 else (1.0 if lift < 1 else 2.0)
-        y = np.asarray(self._out(x, u, self.p)).ravel()
+        y = self._out(x, u, self.p)
         for c in range(self._nc):
             if x[self._v_index[c]] == 0.0:
                 drive = y[self._drive_idx[c]]
@@ -257,7 +258,7 @@ class Simulator:
                     if monitor.is_section(kind, branch):
                         monitor.add(t, xs, y[self.nx:].copy())
                         new_section = True
-                drive = float(np.asarray(self._out(y[: self.nx], u, p)).ravel()[self._drive_idx[c]])
+                drive = float(self._out(y[: self.nx], u, p)[self._drive_idx[c]])
                 dry = self.engine.param_value(self._dry_paths[c], p)
                 if dry > 0 and abs(drive) <= dry:
                     u[self._layout.stuck_of(c)] = 1.0
@@ -267,7 +268,7 @@ class Simulator:
                     u[self._layout.direction_of(c)] = math.copysign(1.0, drive) if drive != 0 else post
             elif info.kind == "unstick":
                 c = info.column
-                drive = float(np.asarray(self._out(y[: self.nx], u, p)).ravel()[self._drive_idx[c]])
+                drive = float(self._out(y[: self.nx], u, p)[self._drive_idx[c]])
                 u[self._layout.stuck_of(c)] = 0.0
                 u[self._layout.direction_of(c)] = math.copysign(1.0, drive)
                 events.append(Event(t, "unstick", self._col_names[c], xs))

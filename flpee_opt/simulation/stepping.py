@@ -13,6 +13,7 @@ import casadi as ca
 import numpy as np
 
 from ..model import Engine
+from .buffered import BufferedFunction
 from .results import SimulationError
 
 
@@ -38,20 +39,21 @@ class Stepper:
                 "show_eval_warnings": False}
         # dy/ds = tau f(y), s in [0, 1]: one integrator serves every step length tau
         self._dae, self._opts = {"x": y, "p": params, "ode": tau * f_aug}, opts
-        self._integrators: dict[tuple[float, ...], ca.Function] = {}
+        self._integrators: dict[tuple[float, ...], BufferedFunction] = {}
         self.chunk = int(chunk)
         self.grid = np.linspace(0.0, 1.0, self.chunk + 1)[1:]  # output points of a chunk, fractions of it
-        self._g_chunk = engine.roots.map(self.chunk)
+        # the roots at every point of a chunk: x mapped, the modes u and parameters p shared
+        self._g_chunk = BufferedFunction(engine.roots.map("roots_chunk", "serial", self.chunk, [1, 2], []))
         self.n_calls = 0
 
-    def integrator(self, grid) -> ca.Function:
+    def integrator(self, grid) -> BufferedFunction:
         """The time-scaled CVODES integrator with output at the fractions ``grid`` of each call's length
-        (built once per grid and kept)."""
+        (built once per grid and kept; called through bound buffers, :mod:`.buffered`)."""
         key = tuple(float(g) for g in grid)
         integrator = self._integrators.get(key)
         if integrator is None:
-            integrator = ca.integrator(f"cvodes_grid{len(self._integrators)}", "cvodes", self._dae, 0.0, list(key),
-                                       self._opts)
+            integrator = BufferedFunction(ca.integrator(f"cvodes_grid{len(self._integrators)}", "cvodes", self._dae,
+                                                        0.0, list(key), self._opts))
             self._integrators[key] = integrator
         return integrator
 
@@ -60,14 +62,14 @@ class Stepper:
         failure or a non-finite state becomes a SimulationError naming the time."""
         self.n_calls += 1
         try:
-            out = self.integrator(grid)(x0=y, p=np.concatenate([[tau], u, p]))
+            xf = self.integrator(grid)(x0=y, p=np.concatenate([[tau], u, p]))[0]  # output 0 of an integrator: xf
         except RuntimeError as exc:
             raise SimulationError(
                 f"CVODES failed between t = {t:.6g} s and {t + tau:.6g} s: {str(exc).splitlines()[-1]} "
                 "(hint: a chamber may be emptying or a valve too large for its volume; try a smaller "
                 "output_step or check the parameters)"
             ) from None
-        ys = np.asarray(out["xf"]).T
+        ys = xf.reshape(len(y), -1, order="F").T  # xf: (ny, len(grid))
         finite = np.all(np.isfinite(ys), axis=1)
         if not np.all(finite):
             bad = int(np.argmin(finite))
@@ -98,5 +100,5 @@ class Stepper:
                     raise
                 tau /= 8.0
                 t_next = t + tau
-        gs = np.asarray(self._g_chunk(ys[:, : self.nx].T, u, p))
-        return ys, gs.T, tau, t_next
+        gs = self._g_chunk(ys[:, : self.nx].T, u, p)
+        return ys, gs.reshape(-1, self.chunk, order="F").T, tau, t_next
