@@ -28,6 +28,7 @@ built once per schedule and mesh and reused for new parameter values (continuati
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -160,9 +161,16 @@ class CollocationProblem(CondensedNewton, CycleLinearisation):
         # interval k of phase j spans the fractions phi(i/N_j)..phi((i+1)/N_j) of T_j, phi(s) = s^grading:
         # short intervals right after each switch, where the gas spaces equalise quickly
         fractions = []
+        # the output points of the guess's integration, per phase: collocation points and interval ends
+        # as fractions of the phase (the last is 1.0, the phase end)
+        out_tau = np.array(self.tau[1:], dtype=float)
+        if out_tau[-1] < 1.0 - 1e-12:  # Gauss-Legendre: the interval end is not a collocation point
+            out_tau = np.append(out_tau, 1.0)
+        self._phase_grids = []
         for j in range(M):
             edges = np.linspace(0.0, 1.0, counts[j] + 1) ** grading
             fractions += list(np.diff(edges))
+            self._phase_grids.append((edges[:-1, None] + np.diff(edges)[:, None] * out_tau[None, :]).ravel())
         self.fractions = np.array(fractions)
         self.grading = grading
         S = np.zeros((K, M))
@@ -281,33 +289,41 @@ class CollocationProblem(CondensedNewton, CycleLinearisation):
         return np.concatenate([Xg.ravel(order="F"), XCg.ravel(order="F"), durations / self.T_ref, z0])
 
     def guess_by_integration(self, simulator, x0: np.ndarray, durations: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """Initial guess: the exact trajectory from ``x0`` through the schedule, integrated interval by
-        interval (one CVODES call per interval, output at its collocation points and its end)."""
+        """Initial guess: the exact trajectory from ``x0`` through the schedule, integrated phase by phase
+        (one CVODES call per phase, output at the collocation points and the end of each of its intervals)."""
         d, nx = self.degree, self.nx
-        grid = np.array(self.tau[1:], dtype=float)
-        if grid[-1] < 1.0 - 1e-12:  # Gauss-Legendre: the interval end is not a collocation point
-            grid = np.append(grid, 1.0)
-        starts, _ = self.mesh_times(durations)
         Xg = np.zeros((nx, self.K + 1))
         XCg = np.zeros((nx, self.K * d))
         y = np.concatenate([x0, np.zeros(simulator.nq)])
         Xg[:, 0] = x0
-        for k in range(self.K):
-            j = self.phase_of[k]
-            h = durations[j] * self.fractions[k]
-            ys = simulator.advance_on_grid(y, self.schedule.modes[j], h, starts[k], grid)
-            XCg[:, k * d:(k + 1) * d] = ys[:d, :nx].T
-            y = ys[-1]
-            Xg[:, k + 1] = y[:nx]
+        tb = np.concatenate([[0.0], np.cumsum(durations)])
+        first = 0
+        for j, grid in enumerate(self._phase_grids):
+            states = simulator.advance_on_grid(y, self.schedule.modes[j], durations[j], tb[j], grid)
+            y = states[-1]
+            n = int(np.sum(self.phase_of == j))  # intervals of phase j
+            xs = states[:, :nx].reshape(n, -1, nx)  # (interval, output point, state)
+            XCg[:, first * d:(first + n) * d] = xs[:, :d, :].reshape(n * d, nx).T
+            Xg[:, first + 1:first + n + 1] = xs[:, -1, :].T
+            first += n
         return self._pack(Xg, XCg, durations, p)
 
+    def reintegrated(self, simulator, w: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """The guess by integration (``guess_by_integration``) from the start state and the phase durations
+        of the NLP vector ``w``."""
+        n_X, n_C = self.nx * (self.K + 1), self.nx * self.K * self.degree
+        durations = np.asarray(w[n_X + n_C:n_X + n_C + self.schedule.n_phases]) * self.T_ref
+        return self.guess_by_integration(simulator, np.asarray(w[: self.nx]), durations, p)
+
     def solve(self, p: np.ndarray, w0: np.ndarray, lam_g0: np.ndarray | None = None,
-              method: str = "auto") -> CollocationSolution:
+              method: str = "auto", restart: Callable[[np.ndarray], np.ndarray | None] | None = None
+              ) -> CollocationSolution:
         """Solve for the cycle from the guess ``w0``.
 
         ``method``: 'newton' (square problems: damped Newton with the exact sparse Jacobian), 'ipopt', or
-        'auto' (Newton for square problems, IPOPT if Newton fails or for design problems).  The result's
-        ``status`` names the solver that produced it and, after a fallback, why Newton failed.
+        'auto' (Newton for square problems, IPOPT if Newton fails or for design problems).  ``restart``:
+        Newton's restart (``solve_newton``).  The result's ``status`` names the solver that produced it and,
+        after a fallback, why Newton failed.
         """
         if method not in ("auto", "newton", "ipopt"):
             raise ValueError(f"method {method!r}: allowed values are 'auto', 'newton' and 'ipopt'")
@@ -318,7 +334,7 @@ class CollocationProblem(CondensedNewton, CycleLinearisation):
         newton_note = ""
         solved = None
         if square and method in ("auto", "newton"):
-            w, status, iterations, ok = self.solve_newton(p, w0, tied=True)
+            w, status, iterations, ok = self.solve_newton(p, w0, tied=True, restart=restart)
             if ok or method == "newton":
                 solved = (w, status, iterations, ok, np.zeros(self.n_g), "newton", 0.0)
             else:
