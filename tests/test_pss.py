@@ -57,7 +57,8 @@ def test_collocation_matches_time_stepping(engine_cycles):
         if "indicated_work_j" in values:
             assert got["chambers"][chamber]["indicated_work_j"] == pytest.approx(values["indicated_work_j"], rel=5e-3)
     # the solver reports what it did, and the cycle is a stable one
-    assert got["solver"]["status"] == "Newton_Converged" and got["solver"]["nlp_solver"] == "newton"
+    # (the status says so when Newton restarted from the re-integrated trajectory: "Newton_Converged (restarted ...)")
+    assert got["solver"]["status"].startswith("Newton_Converged") and got["solver"]["nlp_solver"] == "newton"
     assert got["solver"]["max_collocation_defect"] < 1e-8
     assert got["stability"]["stable"] is True
     # the cycle conserves mass exactly (linear invariant of the scheme) and energy to the truncation error

@@ -11,6 +11,7 @@ eliminated by batched dense solves, then one sparse LU) and the damped Newton it
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import casadi as ca
@@ -26,6 +27,7 @@ class CondensedNewton:
 
     STALL_STEP = 1.0 / 64.0  # a damped Newton step shorter than this makes no real progress
     STALL_ITERATIONS = 3  # consecutive short steps after which Newton gives up (``solve_newton``)
+    RESTART_ABOVE = 1e-3  # max|g| after the first step above which Newton restarts (``solve_newton``)
 
     def _newton_setup(self, engine: Engine, S: np.ndarray, A0: sps.csr_matrix, A1: sps.csr_matrix,
                       D1: sps.csr_matrix, D0: float, g_end: list, w, P) -> None:
@@ -309,7 +311,8 @@ class CondensedNewton:
         return solve
 
     def solve_newton(self, p: np.ndarray, w0: np.ndarray, max_iter: int = 15, tol: float = 1e-10,
-                     tied: bool = False) -> tuple[np.ndarray, str, int, bool]:
+                     tied: bool = False, restart: Callable[[np.ndarray], np.ndarray | None] | None = None
+                     ) -> tuple[np.ndarray, str, int, bool]:
         """Damped Newton on the square system g(w) = 0 with the assembled sparse Jacobian (``_solve_jacobian``).
         With ``tied`` (frequencies tied to the cycle, ``tied_idx``), g is evaluated at the parameters of w's
         own period (``cycle_parameters``) and every step is solved with the tie's derivative (``solve_tied``):
@@ -321,7 +324,10 @@ class CondensedNewton:
         falling (round-off floor of the LU solve).  Stalled (a failure) after ``STALL_ITERATIONS``
         consecutive steps shorter than ``STALL_STEP``: the guess lies outside Newton's region of
         convergence (typically: no cycle with this schedule), and further halved steps only cost time.
-        Returns (w, status, iterations, converged); the status names the reason of a failure.
+        ``restart(w)``: a new iterate made from ``w`` (the periodic solver's: the trajectory integrated again
+        from w's start state and durations), taken after the first step when max|g| is still above
+        ``RESTART_ABOVE`` (None keeps ``w``).  Returns (w, status, iterations, converged); the status names the
+        reason of a failure, and says when Newton restarted.
         """
 
         w = np.asarray(w0, dtype=float).copy()
@@ -338,15 +344,16 @@ class CondensedNewton:
         lb = self.lbx[: w.size]
         bounded = np.isfinite(lb)
         short_steps = 0
+        restarted = ""
         for it in range(max_iter):
             if norm <= tol:
-                return w, "Newton_Converged", it, True
+                return w, "Newton_Converged" + restarted, it, True
             try:
                 dw = self.solve_tied(data, -g, w, p) if tied else self._solve_jacobian(data, -g)
             except RuntimeError as exc:
-                return w, f"Newton_Singular_Jacobian ({exc})", it, False
+                return w, f"Newton_Singular_Jacobian ({exc}){restarted}", it, False
             if not np.all(np.isfinite(dw)):
-                return w, "Newton_Nonfinite_Step", it, False
+                return w, "Newton_Nonfinite_Step" + restarted, it, False
             alpha = 1.0
             for trial in range(21):
                 # a step beyond a bound (a phase duration or a mass through zero) is bent to halve the
@@ -354,33 +361,43 @@ class CondensedNewton:
                 w_try = w + alpha * dw
                 w_try[bounded] = np.maximum(w_try[bounded], lb[bounded] + 0.5 * (w[bounded] - lb[bounded]))
                 # the full step usually passes: evaluate its Jacobian with it; shortened trials residual first
+                # (and the last iteration needs no Jacobian at all)
                 p_try = at(w_try)
-                g_try, data_try = self._evaluate(w_try, p_try, jacobian=trial == 0)
+                last = it + 1 == max_iter
+                g_try, data_try = self._evaluate(w_try, p_try, jacobian=trial == 0 and not last)
                 merit_try = float(g_try @ g_try)
                 if np.isfinite(merit_try) and merit_try <= (1.0 - 2e-4 * alpha) * merit:
-                    if data_try is None:
+                    if data_try is None and not last:
                         g_try, data_try = self._evaluate(w_try, p_try)
                     break
                 alpha *= 0.5
             else:
                 if norm <= 1e3 * tol:  # round-off floor reached
-                    return w, "Newton_Converged", it, True
-                return w, f"Newton_Line_Search_Failed (max|g| {norm:.2e})", it, False
+                    return w, "Newton_Converged" + restarted, it, True
+                return w, f"Newton_Line_Search_Failed (max|g| {norm:.2e}){restarted}", it, False
             previous = norm
             w, p, g, data, merit = w_try, p_try, g_try, data_try, merit_try
             norm = float(np.max(np.abs(g)))
+            if restart is not None and it == 0 and norm > self.RESTART_ABOVE and max_iter > 1:
+                fresh = restart(w)
+                if fresh is not None and np.all(np.isfinite(fresh)):
+                    restarted = f" (restarted after the first step, at max|g| {norm:.1e})"
+                    w = fresh
+                    p = at(w)
+                    g, data = self._evaluate(w, p)
+                    merit, norm = float(g @ g), float(np.max(np.abs(g)))
             short_steps = short_steps + 1 if alpha < self.STALL_STEP else 0
             if short_steps >= self.STALL_ITERATIONS and norm > 100.0 * tol:
-                return w, f"Newton_Stalled (max|g| {norm:.2e}, {short_steps} steps shorter than {self.STALL_STEP:g})", \
-                    it + 1, False
+                return w, (f"Newton_Stalled (max|g| {norm:.2e}, {short_steps} steps shorter than "
+                           f"{self.STALL_STEP:g}){restarted}"), it + 1, False
             if norm <= 100.0 * tol and norm > 0.5 * previous:
                 # no longer quadratic near 1e-10: the round-off floor of the LU solve (ill-conditioned
                 # Jacobian, e.g. symmetric columns reaching their dead centres together)
-                return w, f"Newton_Converged (round-off floor, max|g| {norm:.1e})", it + 1, True
+                return w, f"Newton_Converged (round-off floor, max|g| {norm:.1e}){restarted}", it + 1, True
             if self.verbose:
                 print(f"Newton {it + 1:3d}: max|g| {norm:.3e}, step {alpha:.3g}, max|dw| {np.max(np.abs(dw)):.3e}")
         if norm <= tol:
-            return w, "Newton_Converged", max_iter, True
+            return w, "Newton_Converged" + restarted, max_iter, True
         if norm <= 100.0 * tol:  # oscillating at the round-off floor of the LU solve
-            return w, f"Newton_Converged (round-off floor, max|g| {norm:.1e})", max_iter, True
-        return w, f"Newton_Maximum_Iterations (max|g| {norm:.2e})", max_iter, False
+            return w, f"Newton_Converged (round-off floor, max|g| {norm:.1e}){restarted}", max_iter, True
+        return w, f"Newton_Maximum_Iterations (max|g| {norm:.2e}){restarted}", max_iter, False

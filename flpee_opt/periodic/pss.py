@@ -14,10 +14,12 @@
 3. **Schedule** of the last simulated cycle (phases, modes, the events that end them).
 4. **Collocation** on the event-aligned multi-phase mesh (``collocation.CollocationProblem``) from the
    exact trajectory integrated from x_new through the schedule; the square system is solved by damped
-   Newton with the exact sparse Jacobian.  If Newton fails, one cycle is simulated from x_new and steps
-   2-4 are repeated (up to ``map_steps``); after that the robust path takes over: a warm-up accelerated by
-   reduced-rank extrapolation (RRE) of the section states, Newton then IPOPT, and last time-stepping to
-   decide the verdict.
+   Newton with the exact sparse Jacobian; when its first step leaves max|g| above 1e-3, Newton restarts
+   from the trajectory integrated again from that iterate's start state and phase durations
+   (``reintegration``).  If Newton fails, one
+   cycle is simulated from x_new and steps 2-4 are repeated (up to ``map_steps``); after that the robust
+   path takes over: a warm-up accelerated by reduced-rank extrapolation (RRE) of the section states, Newton
+   then IPOPT, and last time-stepping to decide the verdict.
 5. **Consistency** of the solution with its schedule (check-valve lifts inside their regimes, the sliding
    direction of each column, no acting level crossing inside a phase); if violated, the schedule is
    re-derived by simulating one cycle from the solution and the solve repeated.
@@ -32,6 +34,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from itertools import pairwise
 from typing import Any
@@ -65,6 +68,9 @@ class PSSOptions:
     map_tolerance: float = 2e-4  # section defect (scaled) at which the collocation solve takes over
     rre_rounds: int = 2  # reduced-rank extrapolation rounds when the map steps do not converge
     rre_tolerance: float = 1e-5  # stop extrapolating once the section state jumps less than this
+    # Newton restarts from the re-integrated trajectory when its first step leaves max|g| above 1e-3
+    # (``reintegration``)
+    reintegrate: bool = True
     floquet: bool = True  # Floquet multipliers from the collocation equations (cheap)
     shooting_check: bool = False  # Newton shooting on the exact flow as a second method (~1-3 s more)
     min_stroke: float = 1e-3
@@ -633,7 +639,8 @@ def solve_from_schedule(engine: Engine, p: np.ndarray, sim: Simulator, schedule:
         t0 = time.perf_counter()
         w0 = problem.guess_by_integration(sim, x_start, schedule.durations, p)
         timings["guess_s"] = timings.get("guess_s", 0.0) + time.perf_counter() - t0
-        sol = problem.solve(p, w0, method=method)
+        sol = problem.solve(p, w0, method=method,
+                            restart=reintegration(problem, sim, p) if options.reintegrate else None)
         timings["solve_s"] = timings.get("solve_s", 0.0) + sol.wall_time_s
         # the schedule of this solve (a cached problem of the same structure may have been built for another)
         result = PSSResult("cycle" if sol.success else "failed", "", engine, p, schedule=schedule,
@@ -661,6 +668,28 @@ def solve_from_schedule(engine: Engine, p: np.ndarray, sim: Simulator, schedule:
         result.message = f"the cycle keeps leaving its schedule: {result.message}"
         return result
     return finish(result, options)
+
+
+def reintegration(problem: CollocationProblem, sim: Simulator,
+                  p: np.ndarray) -> Callable[[np.ndarray], np.ndarray | None]:
+    """Newton's restart for ``problem`` (``CondensedNewton.solve_newton(..., restart=...)``): the trajectory
+    integrated again through the schedule from the start state and phase durations of an iterate
+    (``CollocationProblem.reintegrated``), or None when that state cannot be integrated.
+
+    Newton's first step from the integrated guess mostly corrects the periodicity and the phase ends; its
+    corrections inside the phases are those of a linear model, poor where a valve's regularised law turns
+    sharply: on the W-engine a flow reversing in the heater in the first phase then kept max|g| near 2e-3
+    for four steps (10 iterations in all).  The trajectory integrated again satisfies the flow exactly, with
+    the start state and durations of the first step: from there Newton converges in 4 more (5 in all, the
+    same solution to 1e-13; the U-engine 4 instead of 7)."""
+
+    def restart(w: np.ndarray) -> np.ndarray | None:
+        try:
+            return problem.reintegrated(sim, w, p)
+        except SimulationError:
+            return None
+
+    return restart
 
 
 def finish(result: PSSResult, options: PSSOptions) -> PSSResult:
