@@ -279,7 +279,9 @@ def model_cycle(engine_path: str, overrides: Any, meta) -> ModelCycle:
 
 
 def tile_cycle(cycle: ModelCycle, t_anchor: float, t_from: float, t_to: float) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """The model cycle repeated so that one of its starts falls on ``t_anchor``, over [t_from, t_to]."""
+    """The model cycle repeated so that one of its starts falls on ``t_anchor``, over [t_from, t_to].  A
+    cycle's last sample is the next one's first: it is kept once, at the end (two copies of it, a rounding
+    apart, would put the time axis out of order)."""
     if cycle.status != "cycle" or not cycle.period > 0:
         return np.zeros(0), {}
     k0 = math.floor((t_from - t_anchor) / cycle.period)
@@ -287,9 +289,10 @@ def tile_cycle(cycle: ModelCycle, t_anchor: float, t_from: float, t_to: float) -
     ts, sig = [], {k: [] for k in cycle.signals}
     for k in range(k0, k1):
         start = t_anchor + k * cycle.period
-        ts.append(start + cycle.t)
+        end = None if k == k1 - 1 else -1
+        ts.append(start + cycle.t[:end])
         for name, v in cycle.signals.items():
-            sig[name].append(v)
+            sig[name].append(v[:end])
     if not ts:
         return np.zeros(0), {}
     t = np.concatenate(ts)
