@@ -302,10 +302,14 @@ def test_sigkill_and_resume_lose_and_repeat_no_trial(tmp_path):
     assert len(finished) == n_trials  # the exact total
     for n, t in done_before.items():  # no finished trial lost or changed
         assert after[n].state == t.state and after[n].params == t.params and after[n].values == t.values
+    variables = set(design["variables"])
     for n in running_before:  # the killed trials: failed and retried with the same design
         assert after[n].state.name == "FAIL"
         retries = [t for t in finished.values() if t.user_attrs.get("retry_of") == n]
-        assert len(retries) == 1 and retries[0].params == after[n].params
+        assert len(retries) == 1 and set(retries[0].params) == variables
+        # Optuna stores a trial's values one suggestion at a time: a trial killed between two suggestions has
+        # only some of them, and its retry keeps those and draws the rest (the design was never complete)
+        assert after[n].params.items() <= retries[0].params.items()
     assert all(t.state.name in ("COMPLETE", "PRUNED", "FAIL") for t in after.values())
     assert sum(t.state.name == "FAIL" for t in after.values()) == len(running_before)
     designs = [tuple(sorted(t.params.items())) for t in finished.values()]
