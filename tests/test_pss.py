@@ -135,6 +135,20 @@ def test_newton_jacobian_and_solution_match_casadi_and_ipopt(engine_cycles):
     assert np.max(np.abs(by_newton.x0 - by_ipopt.x0)) < 1e-6
 
 
+def test_newton_restart_reaches_the_same_cycle(engine_cycles):
+    """Newton's restart from the re-integrated trajectory (``PSSOptions.reintegrate``, the default) against
+    Newton without it, from the same warm-up: the same cycle (two runs of one solver, stopped at max|g|
+    ~1e-10: 1e-9 relative), in fewer iterations."""
+    name, engine, _, pss = engine_cycles
+    plain = periodic_steady_state(engine, options=PSSOptions(reintegrate=False))
+    assert plain.verdict == "cycle", plain.message
+    assert "restarted" in pss.collocation.status and "restarted" not in plain.collocation.status
+    assert pss.collocation.period == pytest.approx(plain.collocation.period, rel=1e-9)
+    assert pss.summary()["net_power_w"] == pytest.approx(plain.summary()["net_power_w"], rel=1e-7)
+    assert np.max(np.abs(pss.collocation.x0 - plain.collocation.x0)) < 1e-7
+    assert pss.collocation.iterations < plain.collocation.iterations, name
+
+
 def test_collocation_multipliers_match_exact_flow(engine_cycles):
     """Floquet multipliers from the collocation equations against the monodromy matrix of the exact flow
     (CVODES forward sensitivities at rtol 1e-10, implicit differentiation of the phase-end conditions)."""

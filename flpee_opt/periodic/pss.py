@@ -16,10 +16,10 @@
    exact trajectory integrated from x_new through the schedule; the square system is solved by damped
    Newton with the exact sparse Jacobian; when its first step leaves max|g| above 1e-3, Newton restarts
    from the trajectory integrated again from that iterate's start state and phase durations
-   (``reintegration``).  If Newton fails, one
-   cycle is simulated from x_new and steps 2-4 are repeated (up to ``map_steps``); after that the robust
-   path takes over: a warm-up accelerated by reduced-rank extrapolation (RRE) of the section states, Newton
-   then IPOPT, and last time-stepping to decide the verdict.
+   (``reintegration``).  If Newton fails, one cycle is simulated from x_new and steps 2-4 are repeated (up
+   to ``map_steps``); after that the robust path takes over: a warm-up accelerated by reduced-rank
+   extrapolation (RRE) of the section states, Newton then IPOPT, and last time-stepping to decide the
+   verdict.
 5. **Consistency** of the solution with its schedule (check-valve lifts inside their regimes, the sliding
    direction of each column, no acting level crossing inside a phase); if violated, the schedule is
    re-derived by simulating one cycle from the solution and the solve repeated.
