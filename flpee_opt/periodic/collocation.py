@@ -311,9 +311,8 @@ class CollocationProblem(CondensedNewton, CycleLinearisation):
     def reintegrated(self, simulator, w: np.ndarray, p: np.ndarray) -> np.ndarray:
         """The guess by integration (``guess_by_integration``) from the start state and the phase durations
         of the NLP vector ``w``."""
-        n_X, n_C = self.nx * (self.K + 1), self.nx * self.K * self.degree
-        durations = np.asarray(w[n_X + n_C:n_X + n_C + self.schedule.n_phases]) * self.T_ref
-        return self.guess_by_integration(simulator, np.asarray(w[: self.nx]), durations, p)
+        X, _, theta, _ = (np.asarray(a) for a in self._unpack(w))
+        return self.guess_by_integration(simulator, X[:, 0], theta.ravel() * self.T_ref, p)
 
     def solve(self, p: np.ndarray, w0: np.ndarray, lam_g0: np.ndarray | None = None,
               method: str = "auto", restart: Callable[[np.ndarray], np.ndarray | None] | None = None

@@ -49,7 +49,6 @@ class Simulator:
         self.CHUNK = self._stepper.chunk
         self.nx, self.nq = self._stepper.nx, self._stepper.nq
         self._locator = CrossingLocator(engine, self._stepper, event_tolerance)
-        self._g = BufferedFunction(engine.roots)
         self._out = BufferedFunction(engine.outputs)
         self.root_info = engine.root_info
         self._drive_idx = [engine.output_index(f"{c.name}.F_drive") for c in engine.config.columns]
@@ -78,7 +77,7 @@ class Simulator:
         """Modes consistent with state ``x``: check-valve regimes from their lift, and for a column at rest
         the dry-friction direction of the motion it is about to start (sign of the driving force)."""
         u = np.asarray(u, dtype=float).copy()
-        g = self._g(x, u, self.p)
+        g = self._locator.roots(x, u, self.p)  # (reads the first nx entries)
         for i, info in enumerate(self.root_info):
             if info.kind == "check" and info.threshold == 0:
                 lift = g[i]
